@@ -1,0 +1,33 @@
+"""tme: tensor-variate mixture of experts.
+
+Training (NumPy/SciPy, scikit-learn estimators) of tensor ridge regression, tensor
+logistic regression and the tensor mixture of experts, saved as one model file that
+the Rust core (``tme._core``) loads for real-time prediction.
+"""
+
+from __future__ import annotations
+
+from . import io, tensor
+from .exceptions import CollapsedExpertWarning, ModelFormatError, TmeError
+from .io import load, read_model, reference_forward, reference_predict
+from .logistic import TensorLogisticRegression
+from .mixture import TensorMixtureOfExperts
+from .ridge import TensorRidge
+
+__version__ = io.package_version()
+
+__all__ = [
+    "CollapsedExpertWarning",
+    "ModelFormatError",
+    "TensorLogisticRegression",
+    "TensorMixtureOfExperts",
+    "TensorRidge",
+    "TmeError",
+    "__version__",
+    "io",
+    "load",
+    "read_model",
+    "reference_forward",
+    "reference_predict",
+    "tensor",
+]

@@ -1,0 +1,29 @@
+"""Exceptions and warnings of tme.
+
+One root, :class:`TmeError`; errors caused by what the caller passed also subclass
+ValueError, so ``except ValueError`` keeps working.
+"""
+
+from __future__ import annotations
+
+__all__ = ["CollapsedExpertWarning", "ModelFormatError", "TmeError"]
+
+
+class TmeError(Exception):
+    """Root of every error raised by tme itself."""
+
+
+class ModelFormatError(TmeError, ValueError):
+    """A model file (or its bytes) is not a valid tme model file, format v1.
+
+    The message names the tensor or metadata key, what was expected and what was
+    found.
+    """
+
+
+class CollapsedExpertWarning(UserWarning):
+    """An expert of a mixture received (almost) no responsibility during EM.
+
+    The expert is kept: its weights shrink towards the penalty's minimum and its
+    covariance widens, so it stays finite and rarely wins the gate.
+    """

@@ -1,0 +1,327 @@
+"""Tensor logistic regression (TLR): a softmax over classes with one rank-R CP tensor
+per class, fitted by L-BFGS on one mode at a time (docs/equations.md, TLR).
+
+It also fits soft targets (rows of class probabilities), which is how the gate of the
+mixture of experts is trained on the responsibilities.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import softmax
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.validation import _check_sample_weight
+
+from . import _base, _cp
+from .io import ModelFileMixin
+
+__all__ = ["TensorLogisticRegression"]
+
+#: L-BFGS iterations allowed per mode block in a standalone fit.
+_BLOCK_MAXITER = 500
+
+
+def fit_softmax_factors(
+    unfolded: list[NDArray],
+    targets: NDArray,
+    weights: NDArray,
+    factors: list[NDArray],
+    bias: NDArray,
+    alpha: float,
+    max_sweeps: int,
+    tol: float,
+    block_maxiter: int = _BLOCK_MAXITER,
+) -> tuple[list[NDArray], NDArray, float, int, bool]:
+    """Alternate L-BFGS over the modes of a CP softmax model.
+
+    Parameters
+    ----------
+    unfolded : mode-d unfoldings of the centred samples, (n, I_d, P / I_d) each
+    targets : (n, K) class probabilities (one-hot for labels)
+    weights : (n,) sample weights
+    factors : starting factors, one (K, R, I_d) array per mode (updated in place)
+    bias : (K,) starting biases
+    alpha : penalty on ``sum_k sum_d ||V_k^(d)||_F^2``
+    max_sweeps : maximum sweeps over the modes
+    tol : relative decrease of the objective that ends the sweeps; also the
+        L-BFGS gradient tolerance
+    block_maxiter : L-BFGS iterations per block
+
+    Returns
+    -------
+    factors, bias, objective, n_sweeps, converged
+    """
+    n_modes = len(factors)
+    k, rank = factors[0].shape[:2]
+    previous = np.inf
+    objective = np.inf
+    for sweep in range(1, max_sweeps + 1):
+        blocks_converged = True
+        for d in range(n_modes):
+            z = _cp.block_features(unfolded[d], factors, d)
+            coef = np.swapaxes(factors[d], 1, 2).reshape(k, -1)
+            coef, bias, loss, ok = _cp.softmax_block(
+                z, coef, bias, targets, weights, alpha, block_maxiter, tol
+            )
+            blocks_converged &= ok
+            factors[d] = np.swapaxes(coef.reshape(k, -1, rank), 1, 2).copy()
+            data_loss = loss - alpha * float(np.sum(coef * coef))
+        _cp.rebalance(factors)  # same tensors, smaller penalty
+        objective = data_loss + alpha * float(np.sum(_cp.factor_norms_sq(factors)))
+        if n_modes == 1:
+            return factors, bias, objective, sweep, blocks_converged
+        if previous - objective <= tol * max(abs(objective), 1e-300):
+            return factors, bias, objective, sweep, True
+        previous = objective
+    return factors, bias, objective, max_sweeps, False
+
+
+def softmax_objective(
+    factors: list[NDArray],
+    bias: NDArray,
+    unfolded: list[NDArray],
+    targets: NDArray,
+    weights: NDArray,
+    alpha: float,
+) -> tuple[float, list[NDArray], NDArray]:
+    """Penalised objective of the TLR and its analytic gradient.
+
+    ``L = -sum_n w_n sum_k t_nk log p(k | X_n) + alpha sum_k sum_d ||V_k^(d)||^2``.
+
+    Returns
+    -------
+    loss, gradient per factor (each (K, R, I_d)), gradient of the bias (K,)
+    """
+    k, rank = factors[0].shape[:2]
+    grads = []
+    loss = 0.0
+    grad_logits = np.zeros_like(targets)
+    for d in range(len(factors)):
+        z = _cp.block_features(unfolded[d], factors, d)
+        coef = np.swapaxes(factors[d], 1, 2).reshape(k, -1)
+        logits = np.matmul(z, coef[:, :, None])[:, :, 0].T + bias
+        loss, grad_logits = _cp.softmax_loss(logits, targets, weights)
+        g = np.matmul(np.swapaxes(z, 1, 2), grad_logits.T[:, :, None])[:, :, 0]
+        grads.append(np.swapaxes(g.reshape(k, -1, rank), 1, 2) + 2 * alpha * factors[d])
+    loss += alpha * float(sum(np.sum(f * f) for f in factors))
+    return loss, grads, grad_logits.sum(axis=0)
+
+
+def start_factors(
+    Xc: NDArray,
+    targets: NDArray,
+    weights: NDArray,
+    shape: tuple[int, ...],
+    rank: int,
+    rng: np.random.Generator,
+) -> tuple[list[NDArray], NDArray]:
+    """Data-driven start of a CP softmax model: the other modes from the class-mean
+    differences, the first mode at zero, biases at the log class frequencies."""
+    sw = weights.sum()
+    prior = weights @ targets / sw
+    cross = ((targets - prior) * weights[:, None]).T @ Xc
+    factors = _cp.init_factors(cross.reshape(-1, *shape), rank, rng)
+    factors[0] = np.zeros_like(factors[0])
+    return factors, np.log(np.clip(prior, 1e-12, None))
+
+
+class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
+    """Multiclass tensor logistic regression (softmax with a CP tensor per class).
+
+    ``p(k | X) = softmax_k(b_k + <V_k, X>)`` with ``V_k`` of CP rank R, fitted by
+    minimising the weighted cross-entropy plus ``alpha sum_k sum_d ||V_k^(d)||^2``,
+    with analytic gradients and SciPy's L-BFGS, one mode at a time. With 2-D X and
+    ``input_shape=None`` this is multinomial logistic regression.
+
+    ``fit`` takes class labels (n,), or soft targets: an (n, K) array of class
+    probabilities with K >= 2 whose rows sum to 1 (then ``classes_`` is
+    ``arange(K)``). A single column (n, 1) is read as labels, with sklearn's
+    ``DataConversionWarning``.
+
+    Parameters
+    ----------
+    rank : int, default=1
+        CP rank of each class tensor.
+    alpha : float, default=1e-2
+        Penalty on the squared Frobenius norms of the factor matrices.
+    input_shape : tuple of int, optional
+        Shape (I_1, ..., I_D) of a sample when X is given flattened as (n, P).
+    max_iter : int, default=200
+        Maximum number of sweeps over the modes (order >= 2).
+    tol : float, default=1e-6
+        Relative decrease of the objective that ends the sweeps; also the L-BFGS
+        gradient tolerance.
+    random_state : int, RandomState instance or None, default=None
+        Seeds the padding of the data-driven start.
+
+    Attributes
+    ----------
+    classes_ : ndarray of shape (n_classes,)
+    factors_ : list of ndarray, one of shape (n_classes, rank, I_d) per mode
+    bias_ : ndarray of shape (n_classes,)
+        Biases for centred inputs ``X - input_mean_``.
+    coef_ : ndarray of shape (n_classes, *input_shape_)
+        Dense class weight tensors (only differences between classes are
+        identifiable; the penalty picks the minimum-norm set).
+    intercept_ : ndarray of shape (n_classes,)
+        Biases for raw inputs.
+    input_mean_ : ndarray of shape input_shape_
+    input_shape_ : tuple of int
+    n_features_in_ : int
+    n_iter_ : int
+        Sweeps over the modes.
+    objective_ : float
+        Final value of the penalised objective.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tme import TensorLogisticRegression
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(300, 4, 5))
+    >>> y = (X[:, 0, 0] + X[:, 1, 2] > 0).astype(int)
+    >>> clf = TensorLogisticRegression(rank=2, alpha=1e-3).fit(X, y)
+    >>> bool(clf.score(X, y) > 0.95)
+    True
+    >>> clf.predict_proba(X[:2]).shape
+    (2, 2)
+    """
+
+    _model_kind = "tlr"
+
+    def __init__(
+        self,
+        rank: int = 1,
+        alpha: float = 1e-2,
+        input_shape: tuple[int, ...] | None = None,
+        max_iter: int = 200,
+        tol: float = 1e-6,
+        random_state: Any = None,
+    ) -> None:
+        self.rank = rank
+        self.alpha = alpha
+        self.input_shape = input_shape
+        self.max_iter = max_iter
+        self.tol = tol
+        self.random_state = random_state
+
+    def fit(
+        self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
+    ) -> TensorLogisticRegression:
+        """Fit on class labels or on soft targets.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, I_1, ..., I_D) or (n_samples, P)
+        y : array_like of shape (n_samples,) or (n_samples, n_classes)
+            Labels, or class probabilities (rows summing to 1, n_classes >= 2).
+        sample_weight : array_like of shape (n_samples,), optional
+
+        Returns
+        -------
+        self : TensorLogisticRegression
+        """
+        rank = _base.check_int("rank", self.rank, 1)
+        alpha = _base.check_float("alpha", self.alpha, 0.0, strict=False)
+        max_iter = _base.check_int("max_iter", self.max_iter, 1)
+        tol = _base.check_float("tol", self.tol, 0.0, strict=True)
+        y_shape = np.asarray(y).shape if y is not None else ()
+        soft = len(y_shape) == 2 and y_shape[1] >= 2
+        if soft:
+            X2, y2 = _base.validate_X(
+                self, X, fit=True, y=y, multi_output=True, y_numeric=True
+            )
+            targets = np.asarray(y2, dtype=np.float64)
+            if np.any(targets < 0) or not np.allclose(targets.sum(axis=1), 1.0):
+                raise ValueError(
+                    "soft targets must be non-negative with rows summing to 1; "
+                    f"found row sums in [{targets.sum(axis=1).min():.6g}, "
+                    f"{targets.sum(axis=1).max():.6g}] and minimum "
+                    f"{targets.min():.6g}"
+                )
+            self.classes_ = np.arange(targets.shape[1])
+        else:
+            X2, y2 = _base.validate_X(self, X, fit=True, y=y)
+            check_classification_targets(y2)
+            self.classes_, labels = np.unique(y2, return_inverse=True)
+            targets = np.eye(len(self.classes_))[labels]
+        sw = _check_sample_weight(sample_weight, X2, ensure_non_negative=True)
+        present = np.flatnonzero(sw @ targets > 0)
+        if len(self.classes_) < 2 or present.size < 2:
+            raise ValueError(
+                "TensorLogisticRegression needs at least 2 classes with positive "
+                f"weight; found {present.size} class"
+                f"{'' if present.size == 1 else 'es'}"
+            )
+        mean = sw @ X2 / sw.sum()
+        Xc = X2 - mean
+        shape = self.input_shape_
+        rng = np.random.default_rng(
+            check_random_state(self.random_state).randint(2**31 - 1)
+        )
+        factors, bias = start_factors(Xc, targets, sw, shape, rank, rng)
+        factors, bias, objective, n_iter, converged = fit_softmax_factors(
+            _base.unfoldings(Xc, shape), targets, sw, factors, bias, alpha,
+            max_iter, tol,
+        )
+        if not converged:
+            warnings.warn(
+                f"TensorLogisticRegression did not converge (max_iter={max_iter} "
+                f"sweeps, {_BLOCK_MAXITER} L-BFGS iterations per block, tol={tol}).",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        self.objective_ = objective
+        self._set_fitted(factors, bias, mean.reshape(shape), n_iter)
+        return self
+
+    def _set_fitted(
+        self, factors: list[NDArray], bias: NDArray, mean: NDArray, n_iter: int
+    ) -> None:
+        self.factors_ = factors
+        self.bias_ = bias
+        self.input_mean_ = mean
+        self.n_iter_ = n_iter
+        self._weights = _cp.dense_weights(factors)
+        self.coef_ = self._weights.reshape(-1, *self.input_shape_)
+        self.intercept_ = bias - self._weights @ mean.reshape(-1)
+
+    def _logits(self, X: ArrayLike) -> NDArray[np.float64]:
+        X2, _ = _base.validate_X(self, X, fit=False)
+        return (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
+
+    def decision_function(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Class logits (n, n_classes); for two classes the logit difference (n,).
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        """
+        logits = self._logits(X)
+        return logits[:, 1] - logits[:, 0] if logits.shape[1] == 2 else logits
+
+    def predict_proba(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Class probabilities, shape (n_samples, n_classes).
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        """
+        return softmax(self._logits(X), axis=1)
+
+    def predict_log_proba(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Logarithm of :meth:`predict_proba`."""
+        logits = self._logits(X)
+        return logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
+
+    def predict(self, X: ArrayLike) -> NDArray:
+        """Most probable class of each sample, shape (n_samples,)."""
+        logits = self._logits(X)
+        return self.classes_[np.argmax(logits, axis=1)]

@@ -1,0 +1,587 @@
+"""Tensor-variate mixture of experts (TME): a CP softmax gate over CP ridge experts
+with full output covariances, fitted by generalised EM (docs/equations.md, TME).
+
+Every M-step block is an exact or monotone maximiser of the penalised expected
+complete log-likelihood, so the penalised log-likelihood never decreases.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import log_softmax, logsumexp, softmax
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+
+from . import _base, _cp
+from .exceptions import CollapsedExpertWarning
+from .io import ModelFileMixin
+from .logistic import fit_softmax_factors, start_factors
+from .ridge import fit_ridge_factors
+
+__all__ = ["TensorMixtureOfExperts"]
+
+_INITS = ("auto", "labels", "kmeans", "random")
+#: ALS sweeps / gate sweeps of the first M-step from the initial responsibilities.
+_START_SWEEPS = 50
+#: L-BFGS iterations per gate block in each EM iteration (warm-started).
+_GATE_BLOCK_MAXITER = 15
+#: Responsibility mass (in samples) below which an expert counts as collapsed.
+_COLLAPSE_MASS = 1.0
+
+
+class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
+    """Tensor-variate mixture of experts regression.
+
+    ``p(y | X) = sum_k g_k(X) N(y | mu_k(X), Sigma_k)`` with a tensor softmax gate
+    ``g_k(X) = softmax_k(b_k + <V_k, X>)`` (rank ``gate_rank``) and tensor ridge
+    experts ``mu_kj(X) = b_kj + <W_kj, X>`` (rank ``expert_rank``), fitted by EM
+    with penalties ``gate_alpha sum ||V^(d)||^2`` and ``expert_alpha`` on the
+    expert factors (see docs/equations.md for the exact objective). With 2-D X and
+    ``input_shape=None`` it is the classical (vector) mixture of experts.
+
+    Parameters
+    ----------
+    n_experts : int, default=2
+    gate_rank : int, default=1
+    expert_rank : int or sequence of int, default=1
+        One rank for all experts, or one per expert.
+    gate_alpha : float, default=1e-2
+    expert_alpha : float, default=1e-2
+        Ridge penalty of the experts, on the same scale as
+        :class:`TensorRidge`'s ``alpha``.
+    input_shape : tuple of int, optional
+        Shape of one sample when X is given flattened as (n, P).
+    max_iter : int, default=100
+        Maximum number of EM iterations.
+    tol : float, default=1e-5
+        EM stops when the penalised log-likelihood rises by less than ``tol``
+        times its absolute value.
+    init : {"auto", "labels", "kmeans", "random"}, default="auto"
+        Initial responsibilities: ``"labels"`` from ``init_labels`` (one expert
+        per training sample, e.g. the movement performed); ``"kmeans"``: k-means
+        on the standardised outputs; ``"random"``: random soft responsibilities.
+        ``"auto"`` is ``"labels"`` when ``init_labels`` is given, else
+        ``"kmeans"``. The first M-step fits each expert and the gate to them.
+    n_init : int, default=1
+        Number of data-driven starts; the fit with the highest penalised
+        log-likelihood is kept (``init_used_`` says which). Starts from labels
+        are deterministic, so they run once.
+    random_state : int, RandomState instance or None, default=None
+    verbose : int, default=0
+        Print the penalised log-likelihood of every EM iteration when > 0.
+    reg_covar : float, default=1e-6
+        Covariance floor, relative to the mean output variance: every
+        ``Sigma_k >= reg_covar * var(Y) * I`` (a fixed conjugate prior term, so
+        EM stays monotone).
+
+    Attributes
+    ----------
+    gate_factors_ : list of ndarray, one (n_experts, gate_rank, I_d) per mode
+    gate_bias_ : ndarray of shape (n_experts,)
+    expert_factors_ : list (per expert) of lists (per mode) of ndarray
+        ``expert_factors_[k][d]`` has shape (n_outputs, expert_rank[k], I_d).
+    expert_bias_ : ndarray of shape (n_experts, n_outputs)
+    covariances_ : ndarray of shape (n_experts, n_outputs, n_outputs)
+    input_mean_ : ndarray of shape input_shape_
+        Mean of the training samples (the centering of every weight).
+    input_shape_ : tuple of int
+    n_features_in_ : int
+    log_likelihood_ : ndarray of shape (n_iter_ + 1,)
+        Penalised log-likelihood after the start and after every EM iteration.
+    n_iter_ : int
+        EM iterations run (in the kept start).
+    converged_ : bool
+    init_used_ : str
+        The start that produced the kept fit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tme import TensorMixtureOfExperts
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(400, 4, 4))
+    >>> side = X[:, 0, 0] > 0
+    >>> y = np.where(side, 2 * X[:, 1, 1], -3 * X[:, 2, 2])
+    >>> model = TensorMixtureOfExperts(n_experts=2, random_state=0)
+    >>> _ = model.fit(X, y, init_labels=side.astype(int))
+    >>> bool(model.score(X, y) > 0.9)
+    True
+    """
+
+    _model_kind = "tme"
+
+    def __init__(
+        self,
+        n_experts: int = 2,
+        gate_rank: int = 1,
+        expert_rank: int | tuple[int, ...] = 1,
+        gate_alpha: float = 1e-2,
+        expert_alpha: float = 1e-2,
+        input_shape: tuple[int, ...] | None = None,
+        max_iter: int = 100,
+        tol: float = 1e-5,
+        init: str = "auto",
+        n_init: int = 1,
+        random_state: Any = None,
+        verbose: int = 0,
+        reg_covar: float = 1e-6,
+    ) -> None:
+        self.n_experts = n_experts
+        self.gate_rank = gate_rank
+        self.expert_rank = expert_rank
+        self.gate_alpha = gate_alpha
+        self.expert_alpha = expert_alpha
+        self.input_shape = input_shape
+        self.max_iter = max_iter
+        self.tol = tol
+        self.init = init
+        self.n_init = n_init
+        self.random_state = random_state
+        self.verbose = verbose
+        self.reg_covar = reg_covar
+
+    def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.non_deterministic = False
+        return tags
+
+    # ------------------------------------------------------------------ fitting
+
+    def fit(
+        self, X: ArrayLike, y: ArrayLike, init_labels: ArrayLike | None = None
+    ) -> TensorMixtureOfExperts:
+        """Fit by EM.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, I_1, ..., I_D) or (n_samples, P)
+        y : array_like of shape (n_samples,) or (n_samples, n_outputs)
+        init_labels : array_like of shape (n_samples,), optional
+            Expert index in ``[0, n_experts)`` of each training sample, used to
+            initialise expert k and the gate.
+
+        Returns
+        -------
+        self : TensorMixtureOfExperts
+        """
+        k = _base.check_int("n_experts", self.n_experts, 1)
+        gate_rank = _base.check_rank("gate_rank", self.gate_rank)[0]
+        ranks = _base.check_rank("expert_rank", self.expert_rank, k)
+        gate_alpha = _base.check_float("gate_alpha", self.gate_alpha, 0.0, strict=False)
+        expert_alpha = _base.check_float(
+            "expert_alpha", self.expert_alpha, 0.0, strict=False
+        )
+        max_iter = _base.check_int("max_iter", self.max_iter, 1)
+        tol = _base.check_float("tol", self.tol, 0.0, strict=False)
+        n_init = _base.check_int("n_init", self.n_init, 1)
+        reg = _base.check_float("reg_covar", self.reg_covar, 0.0, strict=True)
+        if self.init not in _INITS:
+            raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
+        X2, y = _base.validate_X(
+            self, X, fit=True, y=y, multi_output=True, y_numeric=True
+        )
+        Y = np.asarray(y, dtype=np.float64)
+        self._y_ndim = Y.ndim
+        Y = Y.reshape(Y.shape[0], -1)
+        n = X2.shape[0]
+        if n < k:
+            raise ValueError(
+                f"TensorMixtureOfExperts with n_experts={k} needs at least {k} "
+                f"samples; found n_samples={n}"
+                + (" (1 sample)" if n == 1 else "")
+            )
+        init = self.init
+        labels = None
+        if init_labels is not None:
+            labels = np.asarray(init_labels)
+            if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
+                raise ValueError(
+                    f"init_labels must be {n} integers (one expert per sample); "
+                    f"found shape {labels.shape} and dtype {labels.dtype}"
+                )
+            if labels.min() < 0 or labels.max() >= k:
+                raise ValueError(
+                    f"init_labels must lie in [0, {k}); found values in "
+                    f"[{labels.min()}, {labels.max()}]"
+                )
+            if init == "auto":
+                init = "labels"
+        elif init == "labels":
+            raise ValueError('init="labels" needs init_labels; found None')
+        if init == "auto":
+            init = "kmeans"
+
+        mean = X2.mean(axis=0)
+        Xc = X2 - mean
+        problem = _Problem(
+            Xc=Xc,
+            unfolded=_base.unfoldings(Xc, self.input_shape_),
+            Y=Y,
+            shape=tuple(self.input_shape_),
+            gate_rank=gate_rank,
+            ranks=ranks,
+            gate_alpha=gate_alpha,
+            expert_alpha=expert_alpha,
+            eps=reg * n * _output_scale(Y),
+        )
+        rs = check_random_state(self.random_state)
+        starts = 1 if init == "labels" else n_init
+        best: _State | None = None
+        for start in range(starts):
+            rng = np.random.default_rng(rs.randint(2**31 - 1))
+            resp = _initial_responsibilities(init, k, Y, labels, rng)
+            state = problem.start(resp, rng)
+            state.init_used = init if starts == 1 else f"{init} (start {start + 1} of {starts})"
+            problem.run_em(state, max_iter, tol, self.verbose)
+            if best is None or state.history[-1] > best.history[-1]:
+                best = state
+        assert best is not None
+        if not best.converged:
+            warnings.warn(
+                f"TensorMixtureOfExperts did not converge in max_iter={max_iter} EM "
+                f"iterations (tol={tol}); increase max_iter or tol.",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        if best.collapsed:
+            warnings.warn(
+                f"expert(s) {sorted(best.collapsed)} received less than "
+                f"{_COLLAPSE_MASS} sample of responsibility during EM; they were "
+                "kept (weights shrunk by the penalty, covariance widened).",
+                CollapsedExpertWarning,
+                stacklevel=2,
+            )
+        self.log_likelihood_ = np.asarray(best.history)
+        self.converged_ = best.converged
+        self.init_used_ = best.init_used
+        self._set_fitted(
+            best.gate_factors,
+            best.gate_bias,
+            best.expert_factors,
+            best.expert_bias,
+            best.cov,
+            mean.reshape(self.input_shape_),
+            len(best.history) - 1,
+        )
+        return self
+
+    def _set_fitted(
+        self,
+        gate_factors: list[NDArray],
+        gate_bias: NDArray,
+        expert_factors: list[list[NDArray]],
+        expert_bias: NDArray,
+        covariances: NDArray,
+        mean: NDArray,
+        n_iter: int,
+    ) -> None:
+        self.gate_factors_ = gate_factors
+        self.gate_bias_ = gate_bias
+        self.expert_factors_ = expert_factors
+        self.expert_bias_ = expert_bias
+        self.covariances_ = covariances
+        self.input_mean_ = mean
+        self.n_iter_ = n_iter
+        self._gate_weights = _cp.dense_weights(gate_factors)  # (K, P)
+        self._expert_weights = np.stack(
+            [_cp.dense_weights(f) for f in expert_factors]
+        )  # (K, J, P)
+
+    # --------------------------------------------------------------- prediction
+
+    def _forward(self, X: ArrayLike) -> tuple[NDArray, NDArray]:
+        X2, _ = _base.validate_X(self, X, fit=False)
+        xc = X2 - self.input_mean_.reshape(-1)
+        gate = softmax(xc @ self._gate_weights.T + self.gate_bias_, axis=1)
+        mu = np.einsum("np,kjp->nkj", xc, self._expert_weights) + self.expert_bias_
+        return gate, mu
+
+    def gate_probabilities(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Gate probabilities g_k(X), shape (n_samples, n_experts).
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        """
+        return self._forward(X)[0]
+
+    def predict_experts(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Expert means mu_k(X), shape (n_samples, n_experts, n_outputs)."""
+        return self._forward(X)[1]
+
+    def predict(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Mixture mean ``sum_k g_k(X) mu_k(X)``.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+
+        Returns
+        -------
+        ndarray of shape (n_samples,) or (n_samples, n_outputs)
+        """
+        gate, mu = self._forward(X)
+        y = np.einsum("nk,nkj->nj", gate, mu)
+        return y[:, 0] if self._y_ndim == 1 else y
+
+    def predict_covariance(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Predictive covariance ``sum_k g_k (Sigma_k + mu_k mu_k^T) - y y^T``.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+
+        Returns
+        -------
+        ndarray of shape (n_samples, n_outputs, n_outputs)
+        """
+        gate, mu = self._forward(X)
+        y = np.einsum("nk,nkj->nj", gate, mu)
+        second = np.einsum("nk,kij->nij", gate, self.covariances_) + np.einsum(
+            "nk,nki,nkj->nij", gate, mu, mu
+        )
+        return second - y[:, :, None] * y[:, None, :]
+
+    def log_likelihood(self, X: ArrayLike, y: ArrayLike) -> float:
+        """Log-likelihood ``sum_n log p(y_n | X_n)`` (no penalty).
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        y : array_like of shape (n_samples,) or (n_samples, n_outputs)
+        """
+        gate, mu = self._forward(X)
+        Y = np.asarray(y, dtype=np.float64).reshape(len(gate), -1)
+        log_comp = _log_gaussians(Y, mu.transpose(1, 0, 2), self.covariances_)
+        return float(np.sum(logsumexp(np.log(gate + 1e-300) + log_comp, axis=1)))
+
+    def n_parameters(self) -> int:
+        """Free parameters counted by :meth:`bic`.
+
+        Each CP tensor of rank R counts ``R * (sum_d I_d - D + 1)`` (scaling
+        indeterminacy removed); the gate counts K - 1 tensors and biases (only
+        differences between classes are identifiable); each expert counts its
+        n_outputs tensors and biases and a symmetric covariance.
+        """
+        shape = self.input_shape_
+        per_rank = sum(shape) - len(shape) + 1
+        k, j = self.expert_bias_.shape
+        gate = (k - 1) * (self.gate_factors_[0].shape[1] * per_rank + 1)
+        experts = sum(j * (f[0].shape[1] * per_rank + 1) for f in self.expert_factors_)
+        return int(gate + experts + k * j * (j + 1) // 2)
+
+    def bic(self, X: ArrayLike, y: ArrayLike) -> float:
+        """Bayesian information criterion ``-2 log L + n_params log N``; lower is
+        better.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        y : array_like of shape (n_samples,) or (n_samples, n_outputs)
+        """
+        n = np.shape(y)[0]
+        return -2.0 * self.log_likelihood(X, y) + self.n_parameters() * np.log(n)
+
+
+# ---------------------------------------------------------------------- EM engine
+
+
+def _output_scale(Y: NDArray) -> float:
+    scale = float(np.mean(np.var(Y, axis=0)))
+    return scale if scale > 0 else 1.0
+
+
+def _initial_responsibilities(
+    init: str, k: int, Y: NDArray, labels: NDArray | None, rng: np.random.Generator
+) -> NDArray:
+    n = Y.shape[0]
+    if init == "labels":
+        assert labels is not None
+        return np.eye(k)[labels]
+    if init == "random" or k == 1:
+        return rng.dirichlet(np.ones(k), size=n)
+    std = Y.std(axis=0)
+    Z = (Y - Y.mean(axis=0)) / np.where(std > 0, std, 1.0)
+    with warnings.catch_warnings():
+        # Fewer distinct outputs than experts: k-means says so, EM copes.
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        km = KMeans(n_clusters=k, n_init=1, random_state=int(rng.integers(2**31 - 1)))
+        assign = km.fit_predict(Z)
+    # A little smoothing keeps every expert alive in the first M-step.
+    return 0.9 * np.eye(k)[assign] + 0.1 / k
+
+
+def _log_gaussians(Y: NDArray, mu: NDArray, cov: NDArray) -> NDArray:
+    """log N(y_n | mu_kn, Sigma_k) for all n, k: (n, K). ``mu`` is (K, n, J)."""
+    k, n, j = mu.shape
+    out = np.empty((n, k))
+    for e in range(k):
+        chol = np.linalg.cholesky(cov[e])
+        r = np.linalg.solve(chol, (Y - mu[e]).T)
+        out[:, e] = -0.5 * (
+            np.sum(r * r, axis=0)
+            + 2.0 * np.sum(np.log(np.diag(chol)))
+            + j * np.log(2.0 * np.pi)
+        )
+    return out
+
+
+class _State:
+    """Parameters of one EM run, in the model file's layout."""
+
+    def __init__(self) -> None:
+        self.gate_factors: list[NDArray] = []
+        self.gate_bias = np.zeros(0)
+        self.expert_factors: list[list[NDArray]] = []
+        self.expert_bias = np.zeros((0, 0))
+        self.cov = np.zeros((0, 0, 0))
+        self.mu = np.zeros((0, 0, 0))  # (K, n, J) expert means on the training set
+        self.history: list[float] = []
+        self.converged = False
+        self.collapsed: set[int] = set()
+        self.init_used = ""
+
+
+class _Problem:
+    """Training data and settings shared by the starts of one fit."""
+
+    def __init__(
+        self,
+        Xc: NDArray,
+        unfolded: list[NDArray],
+        Y: NDArray,
+        shape: tuple[int, ...],
+        gate_rank: int,
+        ranks: list[int],
+        gate_alpha: float,
+        expert_alpha: float,
+        eps: float,
+    ) -> None:
+        self.Xc, self.unfolded, self.Y, self.shape = Xc, unfolded, Y, shape
+        self.gate_rank, self.ranks = gate_rank, ranks
+        self.gate_alpha, self.expert_alpha, self.eps = gate_alpha, expert_alpha, eps
+        self.n, self.j = Y.shape
+        self.k = len(ranks)
+        # Experts of equal rank are updated together, as one batch.
+        self.groups = [
+            [e for e in range(self.k) if ranks[e] == r] for r in sorted(set(ranks))
+        ]
+
+    # The first M-step: experts and gate fitted to the initial responsibilities.
+    def start(self, resp: NDArray, rng: np.random.Generator) -> _State:
+        s = _State()
+        ones = np.ones(self.n)
+        s.gate_factors, s.gate_bias = start_factors(
+            self.Xc, resp, ones, self.shape, self.gate_rank, rng
+        )
+        s.gate_factors, s.gate_bias, *_ = fit_softmax_factors(
+            self.unfolded, resp, ones, s.gate_factors, s.gate_bias,
+            self.gate_alpha, _START_SWEEPS, 1e-6,
+        )
+        s.expert_factors = [[] for _ in range(self.k)]
+        s.expert_bias = np.zeros((self.k, self.j))
+        s.mu = np.zeros((self.k, self.n, self.j))
+        for e in range(self.k):
+            w = resp[:, e]
+            sw = max(float(w.sum()), 1e-300)
+            targets = self.Y.T.copy()
+            t_mean = targets @ w / sw
+            cross = ((targets - t_mean[:, None]) * w) @ self.Xc
+            factors = _cp.init_factors(cross.reshape(-1, *self.shape), self.ranks[e], rng)
+            factors, bias, _, _ = fit_ridge_factors(
+                self.unfolded, targets, w, factors, self.expert_alpha, _START_SWEEPS, 1e-6
+            )
+            s.expert_factors[e] = factors
+            s.expert_bias[e] = bias
+            s.mu[e] = (self.Xc @ _cp.dense_weights(factors).T + bias)
+        s.cov = np.stack([np.eye(self.j)] * self.k)
+        self._update_covariances(s, resp)
+        return s
+
+    def run_em(self, s: _State, max_iter: int, tol: float, verbose: int) -> None:
+        resp, value = self._e_step(s)
+        s.history = [value]
+        for it in range(1, max_iter + 1):
+            self._m_step(s, resp)
+            resp, value = self._e_step(s)
+            s.history.append(value)
+            if verbose:
+                print(f"EM iteration {it}: penalised log-likelihood {value:.6f}")
+            if value - s.history[-2] <= tol * abs(value):
+                s.converged = True
+                return
+
+    def _e_step(self, s: _State) -> tuple[NDArray, float]:
+        logits = np.zeros((self.n, self.k)) + s.gate_bias
+        z = _cp.block_features(self.unfolded[0], s.gate_factors, 0)
+        coef = np.swapaxes(s.gate_factors[0], 1, 2).reshape(self.k, -1)
+        logits += np.matmul(z, coef[:, :, None])[:, :, 0].T
+        log_joint = log_softmax(logits, axis=1) + _log_gaussians(self.Y, s.mu, s.cov)
+        log_norm = logsumexp(log_joint, axis=1)
+        resp = np.exp(log_joint - log_norm[:, None])
+        return resp, float(np.sum(log_norm)) - self._penalty(s)
+
+    def _penalty(self, s: _State) -> float:
+        gate = self.gate_alpha * float(np.sum(_cp.factor_norms_sq(s.gate_factors)))
+        experts = 0.0
+        for e in range(self.k):
+            prec = np.linalg.inv(s.cov[e])
+            norms = _cp.factor_norms_sq(s.expert_factors[e])  # (J,)
+            experts += 0.5 * self.expert_alpha * float(np.diag(prec) @ norms)
+            experts += 0.5 * self.eps * float(np.trace(prec))
+        return gate + experts
+
+    def _m_step(self, s: _State, resp: NDArray) -> None:
+        s.gate_factors, s.gate_bias, *_ = fit_softmax_factors(
+            self.unfolded, resp, np.ones(self.n), s.gate_factors, s.gate_bias,
+            self.gate_alpha, 1, 1e-6, _GATE_BLOCK_MAXITER,
+        )
+        mass = resp.sum(axis=0)
+        s.collapsed.update(int(e) for e in np.flatnonzero(mass < _COLLAPSE_MASS))
+        prec = np.linalg.inv(s.cov)  # (K, J, J)
+        for j in range(self.j):
+            for d in range(len(self.shape)):
+                for group in self.groups:
+                    self._expert_block(s, resp, prec, group, j, d)
+        for factors in s.expert_factors:
+            _cp.rebalance(factors)  # same means, smaller penalty
+        self._update_covariances(s, resp)
+
+    def _expert_block(
+        self, s: _State, resp: NDArray, prec: NDArray, group: list[int], j: int, d: int
+    ) -> None:
+        """Exact update of mode d of output j for the experts in ``group``: a
+        weighted ridge on targets corrected for the other outputs through the
+        precision (docs/equations.md, eq. (E))."""
+        g = np.asarray(group)
+        rank = self.ranks[group[0]]
+        stacked = [
+            np.stack([s.expert_factors[e][m][j] for e in group]) for m in range(len(self.shape))
+        ]
+        resid = self.Y[None] - s.mu[g]  # (G, n, J)
+        ratio = prec[g, j, :] / prec[g, j, j][:, None]  # (G, J)
+        ratio[:, j] = 0.0
+        target = self.Y[:, j][None] + np.einsum("gnl,gl->gn", resid, ratio)
+        z = _cp.block_features(self.unfolded[d], stacked, d)
+        coef, bias = _cp.ridge_block(z, resp[:, g].T, target, self.expert_alpha)
+        new = np.swapaxes(coef.reshape(len(group), -1, rank), 1, 2)
+        for i, e in enumerate(group):
+            s.expert_factors[e][d][j] = new[i]
+            s.expert_bias[e, j] = bias[i]
+        s.mu[g, :, j] = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
+
+    def _update_covariances(self, s: _State, resp: NDArray) -> None:
+        mass = np.maximum(resp.sum(axis=0), 1e-12 * self.n)
+        for e in range(self.k):
+            r = self.Y - s.mu[e]
+            scatter = (r * resp[:, e : e + 1]).T @ r
+            norms = _cp.factor_norms_sq(s.expert_factors[e])
+            cov = scatter + np.diag(self.expert_alpha * norms + self.eps)
+            s.cov[e] = 0.5 * (cov + cov.T) / mass[e]

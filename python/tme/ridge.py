@@ -1,0 +1,232 @@
+"""Tensor ridge regression (TRR): one rank-R CP weight tensor per output, fitted by
+alternating least squares with an unpenalised intercept (docs/equations.md, TRR).
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+from sklearn.utils.validation import _check_sample_weight
+
+from . import _base, _cp
+from .io import ModelFileMixin
+
+__all__ = ["TensorRidge"]
+
+
+def fit_ridge_factors(
+    unfolded: list[NDArray],
+    targets: NDArray,
+    weights: NDArray,
+    factors: list[NDArray],
+    alpha: float,
+    max_sweeps: int,
+    tol: float,
+) -> tuple[list[NDArray], NDArray, int, bool]:
+    """Weighted ALS for G independent CP ridge problems sharing one design.
+
+    Parameters
+    ----------
+    unfolded : mode-d unfoldings of the centred samples, (n, I_d, P / I_d) each
+    targets : (G, n) targets, one row per CP tensor
+    weights : (G, n) or (n,) sample weights
+    factors : starting factors, one (G, R, I_d) array per mode (updated in place)
+    alpha : ridge penalty on ``sum_d ||W^(d)||_F^2``
+    max_sweeps : maximum number of sweeps over the modes
+    tol : stop when the relative decrease of the objective is below ``tol``
+
+    Returns
+    -------
+    factors, intercepts (G,), n_sweeps, converged
+    """
+    n_modes = len(factors)
+    rank = factors[0].shape[1]
+    g = targets.shape[0]
+    w = np.broadcast_to(weights, targets.shape)
+    previous = np.inf
+    bias = np.zeros(g)
+    for sweep in range(1, max_sweeps + 1):
+        for d in range(n_modes):
+            z = _cp.block_features(unfolded[d], factors, d)
+            coef, bias = _cp.ridge_block(z, w, targets, alpha)
+            factors[d] = np.swapaxes(coef.reshape(g, -1, rank), 1, 2).copy()
+        _cp.rebalance(factors)  # same tensors, smaller penalty
+        fitted = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
+        objective = float(
+            np.sum(w * (targets - fitted) ** 2)
+            + alpha * np.sum(_cp.factor_norms_sq(factors))
+        )
+        # A single mode is solved exactly by one sweep.
+        if n_modes == 1 or previous - objective <= tol * max(abs(objective), 1e-300):
+            return factors, bias, sweep, True
+        previous = objective
+    return factors, bias, max_sweeps, False
+
+
+class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
+    """Tensor ridge regression with CP (rank-R) weight tensors.
+
+    For each output j, ``y_j = b_j + <W_j, X> + noise`` with
+    ``W_j = sum_r w_jr^(1) o ... o w_jr^(D)``, fitted by minimising
+    ``sum_n s_n (y_nj - b_j - <W_j, X_n>)^2 + alpha sum_d ||W_j^(d)||_F^2`` with
+    alternating least squares over the modes. The intercept is not penalised.
+    With 2-D X and ``input_shape=None`` this is ridge regression (order 1).
+
+    Parameters
+    ----------
+    rank : int, default=1
+        CP rank R of each weight tensor.
+    alpha : float, default=1e-2
+        Penalty on the squared Frobenius norms of the factor matrices.
+    input_shape : tuple of int, optional
+        Shape (I_1, ..., I_D) of one sample when X is given flattened as (n, P).
+        Not needed when X is passed as (n, I_1, ..., I_D).
+    max_iter : int, default=200
+        Maximum number of ALS sweeps over the modes.
+    tol : float, default=1e-6
+        Stop when a sweep lowers the objective by less than ``tol`` relative.
+    random_state : int, RandomState instance or None, default=None
+        Seeds the padding of the data-driven start when the rank exceeds what the
+        data's cross-moment tensor provides.
+
+    Attributes
+    ----------
+    coef_ : ndarray of shape (n_outputs, *input_shape_) or (*input_shape_,)
+        Dense weight tensors (the latter for 1-D y).
+    intercept_ : ndarray of shape (n_outputs,) or float
+        Intercepts for raw (uncentred) inputs: ``predict(X) = <coef_, X> +
+        intercept_``.
+    factors_ : list of ndarray, one of shape (n_outputs, rank, I_d) per mode
+        CP factors (as stored in the model file).
+    bias_ : ndarray of shape (n_outputs,)
+        Intercepts for centred inputs ``X - input_mean_``.
+    input_mean_ : ndarray of shape input_shape_
+        Weighted mean of the training samples.
+    input_shape_ : tuple of int
+    n_features_in_ : int
+    n_iter_ : int
+        Number of ALS sweeps run.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tme import TensorRidge
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(200, 4, 5))
+    >>> W = np.outer(rng.normal(size=4), rng.normal(size=5))
+    >>> y = np.einsum("nij,ij->n", X, W) + 0.01 * rng.normal(size=200)
+    >>> model = TensorRidge(rank=1).fit(X, y)
+    >>> bool(np.allclose(model.coef_, W, atol=0.01))
+    True
+    """
+
+    _model_kind = "trr"
+
+    def __init__(
+        self,
+        rank: int = 1,
+        alpha: float = 1e-2,
+        input_shape: tuple[int, ...] | None = None,
+        max_iter: int = 200,
+        tol: float = 1e-6,
+        random_state: Any = None,
+    ) -> None:
+        self.rank = rank
+        self.alpha = alpha
+        self.input_shape = input_shape
+        self.max_iter = max_iter
+        self.tol = tol
+        self.random_state = random_state
+
+    def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        return tags
+
+    def fit(
+        self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
+    ) -> TensorRidge:
+        """Fit the CP weights by alternating least squares.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, I_1, ..., I_D) or (n_samples, P)
+        y : array_like of shape (n_samples,) or (n_samples, n_outputs)
+        sample_weight : array_like of shape (n_samples,), optional
+            Non-negative weights; an integer weight equals repeating the sample.
+
+        Returns
+        -------
+        self : TensorRidge
+        """
+        rank = _base.check_int("rank", self.rank, 1)
+        alpha = _base.check_float("alpha", self.alpha, 0.0, strict=False)
+        max_iter = _base.check_int("max_iter", self.max_iter, 1)
+        tol = _base.check_float("tol", self.tol, 0.0, strict=False)
+        X2, y = _base.validate_X(
+            self, X, fit=True, y=y, multi_output=True, y_numeric=True
+        )
+        sw = _check_sample_weight(sample_weight, X2, ensure_non_negative=True)
+        y2 = np.asarray(y, dtype=np.float64)
+        self._y_ndim = y2.ndim
+        targets = y2.reshape(y2.shape[0], -1).T.copy()  # (J, n)
+        if sw.sum() <= 0:
+            raise ValueError("sample_weight must have a positive sum; found all zeros")
+        mean = sw @ X2 / sw.sum()
+        Xc = X2 - mean
+        shape = self.input_shape_
+        unfolded = _base.unfoldings(Xc, shape)
+        t_mean = targets @ sw / sw.sum()
+        cross = ((targets - t_mean[:, None]) * sw) @ Xc
+        rng = np.random.default_rng(
+            check_random_state(self.random_state).randint(2**31 - 1)
+        )
+        factors = _cp.init_factors(cross.reshape(-1, *shape), rank, rng)
+        factors, bias, n_iter, converged = fit_ridge_factors(
+            unfolded, targets, sw, factors, alpha, max_iter, tol
+        )
+        if not converged:
+            warnings.warn(
+                f"TensorRidge did not converge in max_iter={max_iter} ALS sweeps "
+                f"(tol={tol}); increase max_iter or tol.",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        self._set_fitted(factors, bias, mean.reshape(shape), n_iter)
+        return self
+
+    def _set_fitted(
+        self, factors: list[NDArray], bias: NDArray, mean: NDArray, n_iter: int
+    ) -> None:
+        self.factors_ = factors
+        self.bias_ = bias
+        self.input_mean_ = mean
+        self.n_iter_ = n_iter
+        self._weights = _cp.dense_weights(factors)  # (J, P)
+        intercept = bias - self._weights @ mean.reshape(-1)
+        coef = self._weights.reshape(-1, *self.input_shape_)
+        if self._y_ndim == 1:
+            self.coef_, self.intercept_ = coef[0], float(intercept[0])
+        else:
+            self.coef_, self.intercept_ = coef, intercept
+
+    def predict(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Predict the outputs.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+
+        Returns
+        -------
+        ndarray of shape (n_samples,) or (n_samples, n_outputs)
+        """
+        X2, _ = _base.validate_X(self, X, fit=False)
+        y = (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
+        return y[:, 0] if self._y_ndim == 1 else y
