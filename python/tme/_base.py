@@ -6,13 +6,32 @@ in ``input_shape_``; this module is the one place that decides what X may look l
 
 from __future__ import annotations
 
+import functools
 import numbers
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 from sklearn.utils.validation import check_is_fitted, validate_data
+from threadpoolctl import threadpool_limits
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def single_blas_thread(fit: F) -> F:
+    """Run ``fit`` with one BLAS thread.
+
+    The fits are many small dense products (a few hundred rows and columns);
+    on a 2-core machine BLAS threads made them 5-10x slower (docs/benchmarks.md).
+    """
+
+    @functools.wraps(fit)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fit(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
 
 
 def check_int(name: str, value: Any, minimum: int) -> int:

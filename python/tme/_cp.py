@@ -59,6 +59,13 @@ def dense_weights(factors: list[Array]) -> Array:
     return out.sum(axis=2)
 
 
+def relative_change(current: Array, previous: Array) -> float:
+    """``||current - previous|| / ||current||`` (0 when both are zero)."""
+    scale = float(np.linalg.norm(current))
+    diff = float(np.linalg.norm(current - previous))
+    return diff / scale if scale > 0 else diff
+
+
 def factor_norms_sq(factors: list[Array]) -> Array:
     """Ridge penalty ``sum_d ||W^(d)||_F^2`` of each group: (G,)."""
     return sum(np.sum(np.square(f), axis=(1, 2)) for f in factors)
@@ -121,14 +128,14 @@ def _solve_spd(lhs: Array, rhs: Array) -> Array:
         return out
 
 
-def softmax_loss(
-    logits: Array, targets: Array, weights: Array
-) -> tuple[float, Array]:
+def softmax_loss(logits: Array, targets: Array, weights: Array) -> tuple[float, Array]:
     """Weighted cross-entropy ``-sum_n w_n sum_k t_nk log softmax(a_n)_k`` and its
     gradient with respect to the logits (n, K)."""
     logp = log_softmax(logits, axis=1)
     loss = -float(np.sum(weights[:, None] * targets * logp))
-    grad = weights[:, None] * (np.exp(logp) * targets.sum(axis=1, keepdims=True) - targets)
+    grad = weights[:, None] * (
+        np.exp(logp) * targets.sum(axis=1, keepdims=True) - targets
+    )
     return loss, grad
 
 
@@ -181,9 +188,7 @@ def softmax_block(
     return theta[: k * f].reshape(k, f), theta[k * f :].copy(), loss, converged
 
 
-def init_factors(
-    cross: Array, rank: int, rng: np.random.Generator
-) -> list[Array]:
+def init_factors(cross: Array, rank: int, rng: np.random.Generator) -> list[Array]:
     """Data-driven start for CP factors: per group and mode, the leading ``rank``
     left singular vectors of the unfolded cross-moment tensor (G, I_0, ..., I_D-1),
     padded with random unit vectors where the tensor has fewer directions.
@@ -215,6 +220,8 @@ def rebalance(factors: list[Array]) -> list[Array]:
     """
     if len(factors) < 2:
         return factors
+    if len(factors) == 2:
+        return _balance_matrix(factors)
     norms = np.stack([np.linalg.norm(f, axis=2) for f in factors])  # (D, G, R)
     alive = np.all(norms > 0, axis=0)
     safe = np.where(norms > 0, norms, 1.0)
@@ -222,4 +229,23 @@ def rebalance(factors: list[Array]) -> list[Array]:
     for d, f in enumerate(factors):
         scale = np.where(alive, target / safe[d], 0.0)
         factors[d] = f * scale[:, :, None]
+    return factors
+
+
+def _balance_matrix(factors: list[Array]) -> list[Array]:
+    """Order 2: the factorisation W = A B^T with the least ``||A||^2 + ||B||^2``
+    (which is 2 ||W||_*), from the SVD of W computed through QR of A and B."""
+    a = np.swapaxes(factors[0], 1, 2)  # (G, I_0, R)
+    b = np.swapaxes(factors[1], 1, 2)
+    qa, ra = np.linalg.qr(a)
+    qb, rb = np.linalg.qr(b)
+    u, s, vt = np.linalg.svd(np.matmul(ra, np.swapaxes(rb, 1, 2)))
+    root = np.sqrt(s)[:, None, :]
+    new_a = np.matmul(qa, u) * root
+    new_b = np.matmul(qb, np.swapaxes(vt, 1, 2)) * root
+    rank = a.shape[2]
+    for d, new in enumerate((new_a, new_b)):
+        out = np.zeros_like(factors[d])
+        out[:, : new.shape[2], :] = np.swapaxes(new, 1, 2)[:, :rank]
+        factors[d] = out
     return factors

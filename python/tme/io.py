@@ -80,13 +80,23 @@ class ModelFile:
 
     def factors(self, prefix: str) -> list[NDArray[np.float64]]:
         """Factor tensors ``{prefix}.factor.{d}`` for d = 0..D-1."""
-        return [self.tensors[f"{prefix}.factor.{d}"] for d in range(len(self.input_shape))]
+        return [
+            self.tensors[f"{prefix}.factor.{d}"] for d in range(len(self.input_shape))
+        ]
 
 
 def model_bytes(tensors: dict[str, NDArray], metadata: dict[str, str]) -> bytes:
     """Serialise tensors and metadata to the bytes of a model file."""
     arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in tensors.items()}
-    return _st_save(arrays, metadata=metadata)
+    raw = _st_save(arrays, metadata=metadata)
+    # The library writes the header's keys in hash order; rewrite it sorted so the
+    # same model always gives the same bytes. Offsets refer to the data section,
+    # which is unchanged.
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8 : 8 + n])
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    return struct.pack("<Q", len(text)) + text + raw[8 + n :]
 
 
 def write_atomic(path: PathLike, data: bytes) -> Path:
@@ -135,7 +145,12 @@ class ModelFileMixin:
             for d, f in enumerate(self.gate_factors_):  # type: ignore[attr-defined]
                 tensors[f"gate.factor.{d}"] = f
             for k, (b, fs, cov) in enumerate(
-                zip(self.expert_bias_, self.expert_factors_, self.covariances_)  # type: ignore[attr-defined]
+                zip(
+                    self.expert_bias_,
+                    self.expert_factors_,
+                    self.covariances_,
+                    strict=True,
+                )  # type: ignore[attr-defined]
             ):
                 tensors[f"expert.{k}.bias"] = b
                 for d, f in enumerate(fs):
@@ -239,9 +254,13 @@ def _meta_int(meta: dict[str, str], key: str, minimum: int) -> int:
     try:
         value = int(raw)
     except ValueError:
-        raise _fail(f"metadata `{key}`: expected a decimal integer, found {raw!r}") from None
+        raise _fail(
+            f"metadata `{key}`: expected a decimal integer, found {raw!r}"
+        ) from None
     if value < minimum:
-        raise _fail(f"metadata `{key}`: expected an integer >= {minimum}, found {value}")
+        raise _fail(
+            f"metadata `{key}`: expected an integer >= {minimum}, found {value}"
+        )
     return value
 
 
@@ -273,7 +292,11 @@ def read_model(source: PathLike | bytes) -> ModelFile:
     >>> (m.kind, m.input_shape, m.n_outputs)
     ('trr', (2, 3), 1)
     """
-    data = bytes(source) if isinstance(source, bytes | bytearray) else Path(source).read_bytes()
+    data = (
+        bytes(source)
+        if isinstance(source, bytes | bytearray)
+        else Path(source).read_bytes()
+    )
     header = _parse_header(data)
     meta = header.get("__metadata__") or {}
     if not isinstance(meta, dict) or not all(isinstance(v, str) for v in meta.values()):
@@ -295,7 +318,9 @@ def read_model(source: PathLike | bytes) -> ModelFile:
     if (
         not isinstance(shape_raw, list)
         or not shape_raw
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape_raw)
+        or not all(
+            isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape_raw
+        )
     ):
         raise _fail(
             "metadata `input_shape`: expected a JSON list of positive integers, "
@@ -312,7 +337,9 @@ def read_model(source: PathLike | bytes) -> ModelFile:
             f"n_outputs = {n_outputs}, n_experts = {n_experts}"
         )
     if kind != "tlr" and n_outputs < 1:
-        raise _fail(f"metadata `n_outputs`: expected >= 1 for {kind}, found {n_outputs}")
+        raise _fail(
+            f"metadata `n_outputs`: expected >= 1 for {kind}, found {n_outputs}"
+        )
     p = int(np.prod(shape, dtype=object))
     columns = (n_experts if kind != "trr" else 0) + (n_experts * n_outputs)
     if p * columns > MAX_DENSE_ENTRIES:
@@ -334,13 +361,16 @@ def read_model(source: PathLike | bytes) -> ModelFile:
         arr = tensors.get(name)
         if arr is None:
             if required:
-                raise _fail(f"tensor `{name}`: expected shape {list(exp_shape)}, found nothing")
+                raise _fail(
+                    f"tensor `{name}`: expected shape {list(exp_shape)}, found nothing"
+                )
             continue
         if arr.dtype != np.float64:
             raise _fail(f"tensor `{name}`: expected dtype F64, found {arr.dtype}")
         if tuple(arr.shape) != exp_shape:
             raise _fail(
-                f"tensor `{name}`: expected shape {list(exp_shape)}, found {list(arr.shape)}"
+                f"tensor `{name}`: expected shape {list(exp_shape)}, "
+                f"found {list(arr.shape)}"
             )
         if not np.all(np.isfinite(arr)):
             idx = int(np.flatnonzero(~np.isfinite(arr.reshape(-1)))[0])
@@ -355,7 +385,9 @@ def read_model(source: PathLike | bytes) -> ModelFile:
             try:
                 np.linalg.cholesky(arr)
             except np.linalg.LinAlgError:
-                raise _fail(f"tensor `{name}`: expected a positive definite matrix") from None
+                raise _fail(
+                    f"tensor `{name}`: expected a positive definite matrix"
+                ) from None
     return ModelFile(kind, shape, n_experts, n_outputs, dict(tensors), dict(meta))
 
 
@@ -373,8 +405,9 @@ def _expected_shapes(
         if first is None or first.ndim != 3 or first.shape[1] < 1:
             found = None if first is None else list(first.shape)
             raise _fail(
-                f"tensor `{prefix}.factor.0`: expected shape [{k if prefix == 'gate' else j}, "
-                f"rank >= 1, {shape[0]}], found {found}"
+                f"tensor `{prefix}.factor.0`: expected shape "
+                f"[{k if prefix == 'gate' else j}, rank >= 1, {shape[0]}], "
+                f"found {found}"
             )
         return int(first.shape[1])
 
@@ -425,22 +458,34 @@ def from_model_file(m: ModelFile) -> Any:
     from .mixture import TensorMixtureOfExperts
     from .ridge import TensorRidge
 
-    cls = {"trr": TensorRidge, "tlr": TensorLogisticRegression, "tme": TensorMixtureOfExperts}[
-        m.kind
-    ]
+    cls = {
+        "trr": TensorRidge,
+        "tlr": TensorLogisticRegression,
+        "tme": TensorMixtureOfExperts,
+    }[m.kind]
     try:
         params = json.loads(m.metadata.get("params", "{}"))
         est = cls(**{k: v for k, v in params.items() if k in cls().get_params()})
     except (json.JSONDecodeError, TypeError) as exc:
-        raise _fail(f"metadata `params`: expected the estimator's parameters ({exc})") from None
-    if isinstance(est.get_params().get("input_shape"), list):
-        est.set_params(input_shape=tuple(est.input_shape))
+        raise _fail(
+            f"metadata `params`: expected the estimator's parameters ({exc})"
+        ) from None
+    # JSON has no tuples: give sequence parameters back their tuple form.
+    est.set_params(
+        **{
+            k: tuple(v)
+            for k, v in est.get_params(deep=False).items()
+            if isinstance(v, list)
+        }
+    )
     est.input_shape_ = m.input_shape
     est.n_features_in_ = int(np.prod(m.input_shape))
     n_iter = int(m.metadata.get("n_iter", "0"))
     mean = m.input_mean
     if m.kind == "tlr":
-        classes = json.loads(m.metadata.get("classes", "null")) or list(range(m.n_experts))
+        classes = json.loads(m.metadata.get("classes", "null")) or list(
+            range(m.n_experts)
+        )
         est.classes_ = np.asarray(classes)
         est.objective_ = float("nan")
         est._set_fitted(m.factors("gate"), m.tensors["gate.bias"], mean, n_iter)
@@ -474,7 +519,9 @@ def _dense(factors: list[NDArray], group: int) -> NDArray:
     return sum(reduce(np.kron, [f[group, r] for f in factors]) for r in range(rank))
 
 
-def reference_forward(source: PathLike | bytes | ModelFile, X: ArrayLike) -> dict[str, NDArray]:
+def reference_forward(
+    source: PathLike | bytes | ModelFile, X: ArrayLike
+) -> dict[str, NDArray]:
     """Forward pass of a model file in plain NumPy, from the file alone.
 
     The reference for the Rust core: it folds the CP factors with ``np.kron``
@@ -518,8 +565,12 @@ def reference_forward(source: PathLike | bytes | ModelFile, X: ArrayLike) -> dic
     else:
         g, mu = out["gate"], out["experts"]
         y = np.einsum("nk,nkj->nj", g, mu)
-        cov = np.stack([m.tensors[f"expert.{k}.covariance"] for k in range(m.n_experts)])
-        second = np.einsum("nk,kij->nij", g, cov) + np.einsum("nk,nki,nkj->nij", g, mu, mu)
+        cov = np.stack(
+            [m.tensors[f"expert.{k}.covariance"] for k in range(m.n_experts)]
+        )
+        second = np.einsum("nk,kij->nij", g, cov) + np.einsum(
+            "nk,nki,nkj->nij", g, mu, mu
+        )
         out["prediction"] = y
         out["covariance"] = second - np.einsum("ni,nj->nij", y, y)
     return out

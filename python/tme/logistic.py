@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize
 from scipy.special import softmax
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.exceptions import ConvergenceWarning
@@ -24,8 +25,10 @@ from .io import ModelFileMixin
 
 __all__ = ["TensorLogisticRegression"]
 
-#: L-BFGS iterations allowed per mode block in a standalone fit.
+#: L-BFGS iterations allowed per mode block.
 _BLOCK_MAXITER = 500
+#: Alternating sweeps that warm-start the joint refinement of a standalone fit.
+_WARM_SWEEPS = 10
 
 
 def fit_softmax_factors(
@@ -50,8 +53,8 @@ def fit_softmax_factors(
     bias : (K,) starting biases
     alpha : penalty on ``sum_k sum_d ||V_k^(d)||_F^2``
     max_sweeps : maximum sweeps over the modes
-    tol : relative decrease of the objective that ends the sweeps; also the
-        L-BFGS gradient tolerance
+    tol : relative change of the class weights and biases over a sweep that
+        ends the sweeps; also the L-BFGS gradient tolerance
     block_maxiter : L-BFGS iterations per block
 
     Returns
@@ -60,7 +63,7 @@ def fit_softmax_factors(
     """
     n_modes = len(factors)
     k, rank = factors[0].shape[:2]
-    previous = np.inf
+    previous = np.append(_cp.dense_weights(factors).ravel(), bias)
     objective = np.inf
     for sweep in range(1, max_sweeps + 1):
         blocks_converged = True
@@ -77,9 +80,10 @@ def fit_softmax_factors(
         objective = data_loss + alpha * float(np.sum(_cp.factor_norms_sq(factors)))
         if n_modes == 1:
             return factors, bias, objective, sweep, blocks_converged
-        if previous - objective <= tol * max(abs(objective), 1e-300):
+        current = np.append(_cp.dense_weights(factors).ravel(), bias)
+        if _cp.relative_change(current, previous) <= tol:
             return factors, bias, objective, sweep, True
-        previous = objective
+        previous = current
     return factors, bias, objective, max_sweeps, False
 
 
@@ -112,6 +116,64 @@ def softmax_objective(
         grads.append(np.swapaxes(g.reshape(k, -1, rank), 1, 2) + 2 * alpha * factors[d])
     loss += alpha * float(sum(np.sum(f * f) for f in factors))
     return loss, grads, grad_logits.sum(axis=0)
+
+
+def refine_softmax_factors(
+    unfolded: list[NDArray],
+    targets: NDArray,
+    weights: NDArray,
+    factors: list[NDArray],
+    bias: NDArray,
+    alpha: float,
+    max_iter: int,
+    tol: float,
+) -> tuple[list[NDArray], NDArray, float, int, bool]:
+    """L-BFGS over all factors and biases jointly (docs/equations.md, eq. (C)).
+
+    Alternating over the modes is cheap per step but zig-zags when the penalty
+    is small; the joint problem converges in far fewer iterations once the
+    alternating sweeps have found the right basin. The gradient tolerance is
+    ``tol`` times the total sample weight (the loss is a sum over samples).
+
+    Returns
+    -------
+    factors, bias, objective, n_iter, converged
+    """
+    shapes = [f.shape for f in factors]
+    sizes = np.cumsum([0] + [f.size for f in factors])
+
+    def unpack(theta: NDArray) -> tuple[list[NDArray], NDArray]:
+        fs = [
+            theta[sizes[d] : sizes[d + 1]].reshape(shapes[d])
+            for d in range(len(shapes))
+        ]
+        return fs, theta[sizes[-1] :]
+
+    def fun(theta: NDArray) -> tuple[float, NDArray]:
+        fs, b = unpack(theta)
+        loss, grads, grad_b = softmax_objective(
+            fs, b, unfolded, targets, weights, alpha
+        )
+        return loss, np.concatenate([g.ravel() for g in grads] + [grad_b])
+
+    theta0 = np.concatenate([f.ravel() for f in factors] + [bias])
+    f0 = fun(theta0)[0]
+    res = minimize(
+        fun,
+        theta0,
+        jac=True,
+        method="L-BFGS-B",
+        options={
+            "maxiter": max_iter,
+            "gtol": tol * max(float(weights.sum()), 1.0),
+            "ftol": 1e-15,
+            "maxcor": 20,
+        },
+    )
+    theta, objective = (res.x, float(res.fun)) if res.fun <= f0 else (theta0, f0)
+    fs, b = unpack(theta)
+    fs = _cp.rebalance([f.copy() for f in fs])
+    return fs, b.copy(), objective, int(res.nit), res.nit < max_iter
 
 
 def start_factors(
@@ -154,10 +216,10 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
     input_shape : tuple of int, optional
         Shape (I_1, ..., I_D) of a sample when X is given flattened as (n, P).
     max_iter : int, default=200
-        Maximum number of sweeps over the modes (order >= 2).
+        Maximum number of L-BFGS iterations of the joint fit over all factors
+        (after a few alternating sweeps over the modes that warm-start it).
     tol : float, default=1e-6
-        Relative decrease of the objective that ends the sweeps; also the L-BFGS
-        gradient tolerance.
+        L-BFGS gradient tolerance, per unit of total sample weight.
     random_state : int, RandomState instance or None, default=None
         Seeds the padding of the data-driven start.
 
@@ -176,7 +238,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
     input_shape_ : tuple of int
     n_features_in_ : int
     n_iter_ : int
-        Sweeps over the modes.
+        L-BFGS iterations of the joint fit.
     objective_ : float
         Final value of the penalised objective.
 
@@ -212,6 +274,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
         self.tol = tol
         self.random_state = random_state
 
+    @_base.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
     ) -> TensorLogisticRegression:
@@ -267,14 +330,18 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
             check_random_state(self.random_state).randint(2**31 - 1)
         )
         factors, bias = start_factors(Xc, targets, sw, shape, rank, rng)
-        factors, bias, objective, n_iter, converged = fit_softmax_factors(
-            _base.unfoldings(Xc, shape), targets, sw, factors, bias, alpha,
-            max_iter, tol,
+        unfolded = _base.unfoldings(Xc, shape)
+        if len(shape) > 1:
+            factors, bias, *_ = fit_softmax_factors(
+                unfolded, targets, sw, factors, bias, alpha, _WARM_SWEEPS, tol, 50
+            )
+        factors, bias, objective, n_iter, converged = refine_softmax_factors(
+            unfolded, targets, sw, factors, bias, alpha, max_iter, tol
         )
         if not converged:
             warnings.warn(
-                f"TensorLogisticRegression did not converge (max_iter={max_iter} "
-                f"sweeps, {_BLOCK_MAXITER} L-BFGS iterations per block, tol={tol}).",
+                f"TensorLogisticRegression did not converge in max_iter={max_iter} "
+                f"L-BFGS iterations (tol={tol}); increase max_iter or tol.",
                 ConvergenceWarning,
                 stacklevel=2,
             )

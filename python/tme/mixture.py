@@ -27,8 +27,11 @@ from .ridge import fit_ridge_factors
 __all__ = ["TensorMixtureOfExperts"]
 
 _INITS = ("auto", "labels", "kmeans", "random")
-#: ALS sweeps / gate sweeps of the first M-step from the initial responsibilities.
+#: ALS sweeps of the experts in the first M-step (from the initial responsibilities).
 _START_SWEEPS = 50
+#: Gate sweeps, and L-BFGS iterations per block, in the first M-step.
+_START_GATE_SWEEPS = 5
+_START_GATE_MAXITER = 50
 #: L-BFGS iterations per gate block in each EM iteration (warm-started).
 _GATE_BLOCK_MAXITER = 15
 #: Responsibility mass (in samples) below which an expert counts as collapsed.
@@ -154,6 +157,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ fitting
 
+    @_base.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, init_labels: ArrayLike | None = None
     ) -> TensorMixtureOfExperts:
@@ -194,8 +198,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         if n < k:
             raise ValueError(
                 f"TensorMixtureOfExperts with n_experts={k} needs at least {k} "
-                f"samples; found n_samples={n}"
-                + (" (1 sample)" if n == 1 else "")
+                f"samples; found n_samples={n}" + (" (1 sample)" if n == 1 else "")
             )
         init = self.init
         labels = None
@@ -238,7 +241,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             rng = np.random.default_rng(rs.randint(2**31 - 1))
             resp = _initial_responsibilities(init, k, Y, labels, rng)
             state = problem.start(resp, rng)
-            state.init_used = init if starts == 1 else f"{init} (start {start + 1} of {starts})"
+            state.init_used = (
+                init if starts == 1 else f"{init} (start {start + 1} of {starts})"
+            )
             problem.run_em(state, max_iter, tol, self.verbose)
             if best is None or state.history[-1] > best.history[-1]:
                 best = state
@@ -482,25 +487,44 @@ class _Problem:
             self.Xc, resp, ones, self.shape, self.gate_rank, rng
         )
         s.gate_factors, s.gate_bias, *_ = fit_softmax_factors(
-            self.unfolded, resp, ones, s.gate_factors, s.gate_bias,
-            self.gate_alpha, _START_SWEEPS, 1e-6,
+            self.unfolded,
+            resp,
+            ones,
+            s.gate_factors,
+            s.gate_bias,
+            self.gate_alpha,
+            _START_GATE_SWEEPS,
+            1e-6,
+            _START_GATE_MAXITER,
         )
         s.expert_factors = [[] for _ in range(self.k)]
         s.expert_bias = np.zeros((self.k, self.j))
         s.mu = np.zeros((self.k, self.n, self.j))
-        for e in range(self.k):
-            w = resp[:, e]
-            sw = max(float(w.sum()), 1e-300)
-            targets = self.Y.T.copy()
-            t_mean = targets @ w / sw
+        for group in self.groups:
+            # every (expert, output) pair of the group is one weighted CP ridge
+            w = np.repeat(resp[:, group].T, self.j, axis=0)  # (G * J, n)
+            targets = np.tile(self.Y.T, (len(group), 1))
+            sw = np.maximum(w.sum(axis=1), 1e-300)
+            t_mean = np.sum(w * targets, axis=1) / sw
             cross = ((targets - t_mean[:, None]) * w) @ self.Xc
-            factors = _cp.init_factors(cross.reshape(-1, *self.shape), self.ranks[e], rng)
-            factors, bias, _, _ = fit_ridge_factors(
-                self.unfolded, targets, w, factors, self.expert_alpha, _START_SWEEPS, 1e-6
+            factors = _cp.init_factors(
+                cross.reshape(-1, *self.shape), self.ranks[group[0]], rng
             )
-            s.expert_factors[e] = factors
-            s.expert_bias[e] = bias
-            s.mu[e] = (self.Xc @ _cp.dense_weights(factors).T + bias)
+            factors, bias, _, _ = fit_ridge_factors(
+                self.unfolded,
+                targets,
+                w,
+                factors,
+                self.expert_alpha,
+                _START_SWEEPS,
+                1e-6,
+            )
+            dense = _cp.dense_weights(factors)
+            for i, e in enumerate(group):
+                rows = slice(i * self.j, (i + 1) * self.j)
+                s.expert_factors[e] = [f[rows].copy() for f in factors]
+                s.expert_bias[e] = bias[rows]
+                s.mu[e] = self.Xc @ dense[rows].T + bias[rows]
         s.cov = np.stack([np.eye(self.j)] * self.k)
         self._update_covariances(s, resp)
         return s
@@ -540,8 +564,15 @@ class _Problem:
 
     def _m_step(self, s: _State, resp: NDArray) -> None:
         s.gate_factors, s.gate_bias, *_ = fit_softmax_factors(
-            self.unfolded, resp, np.ones(self.n), s.gate_factors, s.gate_bias,
-            self.gate_alpha, 1, 1e-6, _GATE_BLOCK_MAXITER,
+            self.unfolded,
+            resp,
+            np.ones(self.n),
+            s.gate_factors,
+            s.gate_bias,
+            self.gate_alpha,
+            1,
+            1e-6,
+            _GATE_BLOCK_MAXITER,
         )
         mass = resp.sum(axis=0)
         s.collapsed.update(int(e) for e in np.flatnonzero(mass < _COLLAPSE_MASS))
@@ -563,7 +594,8 @@ class _Problem:
         g = np.asarray(group)
         rank = self.ranks[group[0]]
         stacked = [
-            np.stack([s.expert_factors[e][m][j] for e in group]) for m in range(len(self.shape))
+            np.stack([s.expert_factors[e][m][j] for e in group])
+            for m in range(len(self.shape))
         ]
         resid = self.Y[None] - s.mu[g]  # (G, n, J)
         ratio = prec[g, j, :] / prec[g, j, j][:, None]  # (G, J)

@@ -39,7 +39,8 @@ def fit_ridge_factors(
     factors : starting factors, one (G, R, I_d) array per mode (updated in place)
     alpha : ridge penalty on ``sum_d ||W^(d)||_F^2``
     max_sweeps : maximum number of sweeps over the modes
-    tol : stop when the relative decrease of the objective is below ``tol``
+    tol : stop when a sweep lowers the penalised objective (summed over the
+        groups) by less than ``tol`` relative
 
     Returns
     -------
@@ -63,7 +64,7 @@ def fit_ridge_factors(
             + alpha * np.sum(_cp.factor_norms_sq(factors))
         )
         # A single mode is solved exactly by one sweep.
-        if n_modes == 1 or previous - objective <= tol * max(abs(objective), 1e-300):
+        if n_modes == 1 or previous - objective <= tol * abs(objective):
             return factors, bias, sweep, True
         previous = objective
     return factors, bias, max_sweeps, False
@@ -90,7 +91,8 @@ class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
     max_iter : int, default=200
         Maximum number of ALS sweeps over the modes.
     tol : float, default=1e-6
-        Stop when a sweep lowers the objective by less than ``tol`` relative.
+        Stop when a sweep lowers the penalised objective by less than ``tol``
+        relative (as TensorLy's CP solvers do).
     random_state : int, RandomState instance or None, default=None
         Seeds the padding of the data-driven start when the rank exceeds what the
         data's cross-moment tensor provides.
@@ -149,6 +151,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
         tags.target_tags.multi_output = True
         return tags
 
+    @_base.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
     ) -> TensorRidge:

@@ -227,7 +227,6 @@ def cp_norm_sq(factors: Sequence[ArrayLike]) -> float:
 def _check_mode(mode: int, ndim: int) -> int:
     if not 0 <= int(mode) < ndim:
         raise ValueError(
-            f"expected a mode in [0, {ndim}) for a tensor of order {ndim}, "
-            f"found {mode}"
+            f"expected a mode in [0, {ndim}) for a tensor of order {ndim}, found {mode}"
         )
     return int(mode)

@@ -1,0 +1,222 @@
+"""TensorMixtureOfExperts: monotone EM, recovery vs the vector ME, robustness."""
+
+import warnings
+
+import numpy as np
+import pytest
+import tme
+from conftest import low_rank
+from sklearn.exceptions import ConvergenceWarning
+
+
+def two_expert_data(rng, n=600, shape=(10, 10), noise=0.05, outputs=1):
+    """y from a known 2-expert tensor model; gate by a rank-1 pattern."""
+    X = rng.normal(size=(n, *shape))
+    flat = X.reshape(n, -1)
+    gate_w = np.outer(np.hanning(shape[0]), np.hanning(shape[1])).reshape(-1)
+    side = (flat @ gate_w > 0).astype(int)
+    W = np.stack(
+        [
+            np.stack([low_rank(rng, shape, 2)[0] for _ in range(outputs)])
+            for _ in range(2)
+        ]
+    )  # (K, J, *shape)
+    mu = np.einsum("np,kjp->nkj", flat, W.reshape(2, outputs, -1))
+    Y = mu[np.arange(n), side]
+    Y = Y + noise * Y.std() * rng.normal(size=Y.shape)
+    return X, (Y[:, 0] if outputs == 1 else Y), side, W
+
+
+def test_penalised_log_likelihood_never_decreases(rng):
+    X, y, side, _ = two_expert_data(rng, n=300, shape=(6, 7), noise=0.3, outputs=2)
+    for init, labels in [("random", None), ("kmeans", None), ("auto", side)]:
+        model = tme.TensorMixtureOfExperts(
+            n_experts=3,
+            gate_rank=2,
+            expert_rank=(1, 2, 2),
+            init=init,
+            max_iter=25,
+            tol=0.0,
+            random_state=1,
+        )
+        with warnings.catch_warnings():
+            # tol=0 runs all iterations; a third expert for 2-expert data may die
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            warnings.simplefilter("ignore", tme.CollapsedExpertWarning)
+            model.fit(X, y, init_labels=labels)
+        ll = model.log_likelihood_
+        assert len(ll) == 26
+        # generalised EM: every block is a monotone step; allow rounding only
+        assert np.all(np.diff(ll) >= -1e-9 * np.abs(ll[1:])), (init, np.diff(ll).min())
+
+
+def test_tensor_experts_beat_vector_me_on_tensor_data(rng):
+    # few samples for the vector model: 130 per expert for 144 features
+    X, y, side, W = two_expert_data(rng, n=260, shape=(12, 12), noise=0.1)
+    model = tme.TensorMixtureOfExperts(
+        n_experts=2, gate_rank=1, expert_rank=2, random_state=0
+    ).fit(X, y, init_labels=side)
+    vector = tme.TensorMixtureOfExperts(n_experts=2, random_state=0).fit(
+        X.reshape(len(X), -1), y, init_labels=side
+    )
+    assert vector.input_shape_ == (144,)
+
+    def error(m):
+        dense = m._expert_weights.reshape(2, 12, 12)  # expert k follows label k
+        return np.sqrt(np.mean((dense - W[:, 0]) ** 2))
+
+    assert error(model) < 0.5 * error(vector)
+    # and nearly as good as ridge regressions told the true assignments
+    oracle = [
+        tme.TensorRidge(rank=2).fit(X[side == k], y[side == k]).coef_ for k in (0, 1)
+    ]
+    oracle_error = np.sqrt(np.mean((np.stack(oracle) - W[:, 0]) ** 2))
+    assert error(model) < 1.3 * oracle_error
+    # the gate separates the two regimes
+    assert np.mean(model.gate_probabilities(X).argmax(axis=1) == side) > 0.95
+
+
+def test_multi_output_experts_have_their_own_weights(rng):
+    """Each output keeps its own factors (a defect of the authors' code)."""
+    X, Y, side, W = two_expert_data(rng, n=400, shape=(6, 6), noise=0.05, outputs=2)
+    model = tme.TensorMixtureOfExperts(n_experts=2, expert_rank=2, random_state=0).fit(
+        X, Y, init_labels=side
+    )
+    dense = model._expert_weights.reshape(2, 2, 6, 6)
+    np.testing.assert_allclose(dense, W, atol=0.1 * np.abs(W).max())
+    assert model.predict(X).shape == (400, 2)
+    assert model.score(X, Y) > 0.95
+
+
+def test_reproducible_with_random_state(rng):
+    X, y, _, _ = two_expert_data(rng, n=200, shape=(5, 5))
+    kw = dict(n_experts=2, expert_rank=2, n_init=2, max_iter=20, random_state=7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        a = tme.TensorMixtureOfExperts(**kw).fit(X, y)
+        b = tme.TensorMixtureOfExperts(**kw).fit(X, y)
+        c = tme.TensorMixtureOfExperts(
+            **{**kw, "random_state": 8, "init": "random"}
+        ).fit(X, y)
+    np.testing.assert_array_equal(a.predict(X), b.predict(X))
+    np.testing.assert_array_equal(a.log_likelihood_, b.log_likelihood_)
+    assert a.init_used_.startswith("kmeans (start ")
+    assert not np.array_equal(a.log_likelihood_, c.log_likelihood_)
+
+
+def test_predictive_covariance_is_the_mixture_moment(rng):
+    X, Y, side, _ = two_expert_data(rng, n=200, shape=(4, 5), outputs=3, noise=0.3)
+    model = tme.TensorMixtureOfExperts(n_experts=2, random_state=0).fit(
+        X, Y, init_labels=side
+    )
+    g = model.gate_probabilities(X[:5])
+    mu = model.predict_experts(X[:5])
+    y = model.predict(X[:5])
+    np.testing.assert_allclose(y, np.einsum("nk,nkj->nj", g, mu), rtol=1e-12)
+    cov = model.predict_covariance(X[:5])
+    for i in range(5):
+        expected = sum(
+            g[i, k]
+            * (model.covariances_[k] + np.outer(mu[i, k] - y[i], mu[i, k] - y[i]))
+            for k in range(2)
+        )
+        np.testing.assert_allclose(cov[i], expected, rtol=1e-9, atol=1e-12)
+        assert np.linalg.eigvalsh(cov[i]).min() > 0
+
+
+def test_bic_formula_and_likelihood(rng):
+    X, y, side, _ = two_expert_data(rng, n=300, shape=(5, 6))
+    model = tme.TensorMixtureOfExperts(
+        n_experts=2, gate_rank=1, expert_rank=(2, 1), random_state=0
+    )
+    model.fit(X, y, init_labels=side)
+    # gate: (K-1) * (R_g * (5 + 6 - 1) + 1); experts: R_k * 10 + 1 each; 1 variance each
+    assert model.n_parameters() == (1 * 10 + 1) + (2 * 10 + 1) + (1 * 10 + 1) + 2
+    # log-likelihood from the attributes, independently
+    g = model.gate_probabilities(X)
+    mu = model.predict_experts(X)[:, :, 0]
+    var = model.covariances_[:, 0, 0]
+    dens = g * np.exp(-0.5 * (y[:, None] - mu) ** 2 / var) / np.sqrt(2 * np.pi * var)
+    ll = np.sum(np.log(dens.sum(axis=1)))
+    assert model.log_likelihood(X, y) == pytest.approx(ll, rel=1e-9)
+    assert model.bic(X, y) == pytest.approx(
+        -2 * ll + model.n_parameters() * np.log(300), rel=1e-9
+    )
+
+
+def test_extreme_scales_stay_finite(rng):
+    """Log-space E-step: huge outputs and tiny noise give no NaN."""
+    X, y, side, _ = two_expert_data(rng, n=200, shape=(4, 4), noise=1e-9)
+    for scale in (1e-8, 1e8):
+        model = tme.TensorMixtureOfExperts(
+            n_experts=2, expert_rank=2, random_state=0, max_iter=30
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            model.fit(X, scale * y, init_labels=side)
+        assert np.all(np.isfinite(model.log_likelihood_))
+        assert np.all(np.isfinite(model.predict(X)))
+        floor = model.reg_covar * np.var(scale * y)
+        assert np.all(np.linalg.eigvalsh(model.covariances_) >= floor * (1 - 1e-9))
+
+
+def test_collapsed_expert_is_kept_with_a_warning(rng):
+    X, y, _, _ = two_expert_data(rng, n=200, shape=(4, 4))
+    labels = np.zeros(200, dtype=int)  # expert 2 is never used
+    model = tme.TensorMixtureOfExperts(n_experts=3, random_state=0, max_iter=10)
+    with pytest.warns(tme.CollapsedExpertWarning, match=r"expert\(s\) \[1, 2\]"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            model.fit(X, y, init_labels=labels)
+    for arr in (
+        model.predict(X),
+        model.covariances_,
+        model.expert_bias_,
+        model.gate_bias_,
+    ):
+        assert np.all(np.isfinite(arr))
+
+
+def test_constant_and_duplicated_inputs(rng):
+    y = rng.normal(size=60)
+    with warnings.catch_warnings():
+        # No structure to find: experts may collapse and EM may creep; no crash.
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        warnings.simplefilter("ignore", tme.CollapsedExpertWarning)
+        model = tme.TensorMixtureOfExperts(n_experts=2, random_state=0).fit(
+            np.ones((60, 3, 4)), y
+        )
+        assert np.all(np.isfinite(model.predict(np.ones((2, 3, 4)))))
+        Xd = np.repeat(rng.normal(size=(6, 3, 4)), 10, axis=0)
+        model.fit(Xd, np.repeat(rng.normal(size=6), 10))
+        assert np.all(np.isfinite(model.predict(Xd)))
+        model.fit(rng.normal(size=(60, 3, 4)), np.zeros(60))
+        assert np.all(np.isfinite(model.predict(Xd)))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "labels", "match"),
+    [
+        ({"init": "labels"}, None, "needs init_labels"),
+        (
+            {},
+            np.arange(40) % 3,
+            r"init_labels must lie in \[0, 2\); found values in \[0, 2\]",
+        ),
+        ({}, np.zeros(39, dtype=int), "must be 40 integers"),
+        ({}, np.zeros(40), "dtype float64"),
+        ({"init": "spectral"}, None, "init must be one of"),
+        ({"expert_rank": (1, 2, 3)}, None, "sequence of 2 ints"),
+        ({"n_experts": 0}, None, "n_experts must be an integer >= 1; found 0"),
+        ({"reg_covar": 0.0}, None, "reg_covar must be a finite number > 0.0"),
+    ],
+)
+def test_bad_arguments(rng, kwargs, labels, match):
+    X, y = rng.normal(size=(40, 3, 4)), rng.normal(size=40)
+    with pytest.raises(ValueError, match=match):
+        tme.TensorMixtureOfExperts(**kwargs).fit(X, y, init_labels=labels)
+
+
+def test_too_few_samples():
+    with pytest.raises(ValueError, match="n_samples=1"):
+        tme.TensorMixtureOfExperts(n_experts=2).fit(np.ones((1, 3)), np.ones(1))
