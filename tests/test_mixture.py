@@ -1,6 +1,7 @@
 """TensorMixtureOfExperts: monotone EM, recovery vs the vector ME, robustness."""
 
 import warnings
+from functools import reduce
 
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ def two_expert_data(rng, n=600, shape=(10, 10), noise=0.05, outputs=1):
     """y from a known 2-expert tensor model; gate by a rank-1 pattern."""
     X = rng.normal(size=(n, *shape))
     flat = X.reshape(n, -1)
-    gate_w = np.outer(np.hanning(shape[0]), np.hanning(shape[1])).reshape(-1)
+    gate_w = reduce(np.multiply.outer, [np.hanning(i + 2)[1:-1] for i in shape])
+    gate_w = gate_w.reshape(-1)
     side = (flat @ gate_w > 0).astype(int)
     W = np.stack(
         [
@@ -220,3 +222,36 @@ def test_bad_arguments(rng, kwargs, labels, match):
 def test_too_few_samples():
     with pytest.raises(ValueError, match="n_samples=1"):
         tme.TensorMixtureOfExperts(n_experts=2).fit(np.ones((1, 3)), np.ones(1))
+
+
+@pytest.mark.parametrize("shape", [(4, 5), (3, 2, 4)])
+def test_moment_and_direct_paths_agree(rng, monkeypatch, shape):
+    """The N-free moment form of the expert blocks equals the direct form."""
+    X, Y, side, _ = two_expert_data(rng, n=150, shape=shape, outputs=2, noise=0.2)
+    fits = {}
+    # the same number of start sweeps on both paths (the direct path saves them)
+    monkeypatch.setattr(tme.mixture, "_START_SWEEPS_DIRECT", 50)
+    for flag in (True, False):
+        monkeypatch.setattr(tme._cp, "use_moments", lambda *a, flag=flag: flag)
+        kw = dict(n_experts=2, expert_rank=2, gate_rank=1, tol=0.0, random_state=0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            fits[flag, 1] = tme.TensorMixtureOfExperts(**kw, max_iter=1).fit(
+                X, Y, init_labels=side
+            )
+        ridge = tme.TensorRidge(rank=2, random_state=0).fit(X, Y)
+        fits[flag, "trr"] = ridge
+    # the start and one EM iteration give the same numbers up to rounding (over
+    # many iterations the gate's L-BFGS amplifies rounding differences)
+    np.testing.assert_allclose(
+        fits[True, 1].log_likelihood_, fits[False, 1].log_likelihood_, rtol=1e-9
+    )
+    np.testing.assert_allclose(
+        fits[True, 1].predict(X), fits[False, 1].predict(X), rtol=1e-9, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        fits[True, 1].covariances_, fits[False, 1].covariances_, rtol=1e-9
+    )
+    np.testing.assert_allclose(
+        fits[True, "trr"].coef_, fits[False, "trr"].coef_, rtol=1e-7, atol=1e-9
+    )

@@ -14,8 +14,8 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import LinAlgWarning
+from scipy.linalg.blas import dsyrk
 from scipy.optimize import minimize
-from scipy.special import log_softmax
 
 Array = NDArray[np.float64]
 
@@ -42,10 +42,25 @@ def block_features(unfolded: Array, factors: list[Array], mode: int) -> Array:
     ``unfolded`` is the (n, I_d, P / I_d) mode-d unfolding of the centred samples.
     Column ``i * R + r`` multiplies ``factors[mode][g, r, i]``.
     """
+    return block_features_many(unfolded, [factors], mode)[0]
+
+
+def block_features_many(
+    unfolded: Array, factor_sets: list[list[Array]], mode: int
+) -> list[Array]:
+    """:func:`block_features` for several sets of groups (ranks may differ) from a
+    single GEMM, so the unfolding, the large operand, is read once."""
     n, i_d, q = unfolded.shape
-    kr = other_modes_khatri_rao(factors, mode)  # (G, q, R)
-    z = np.matmul(unfolded.reshape(n * i_d, q), kr)  # (G, n * I_d, R)
-    return z.reshape(kr.shape[0], n, i_d * kr.shape[2])
+    krs = [other_modes_khatri_rao(f, mode) for f in factor_sets]  # (G, q, R) each
+    cols = np.concatenate([np.swapaxes(k, 0, 1).reshape(q, -1) for k in krs], axis=1)
+    z = unfolded.reshape(n * i_d, q) @ cols
+    out, start = [], 0
+    for k in krs:
+        g, _, r = k.shape
+        part = z[:, start : start + g * r].reshape(n, i_d, g, r).transpose(2, 0, 1, 3)
+        out.append(np.ascontiguousarray(part).reshape(g, n, i_d * r))
+        start += g * r
+    return out
 
 
 def dense_weights(factors: list[Array]) -> Array:
@@ -131,11 +146,14 @@ def _solve_spd(lhs: Array, rhs: Array) -> Array:
 def softmax_loss(logits: Array, targets: Array, weights: Array) -> tuple[float, Array]:
     """Weighted cross-entropy ``-sum_n w_n sum_k t_nk log softmax(a_n)_k`` and its
     gradient with respect to the logits (n, K)."""
-    logp = log_softmax(logits, axis=1)
-    loss = -float(np.sum(weights[:, None] * targets * logp))
-    grad = weights[:, None] * (
-        np.exp(logp) * targets.sum(axis=1, keepdims=True) - targets
-    )
+    # log-softmax by hand: scipy's version costs more than the rest of a gate step
+    shifted = logits - logits.max(axis=1, keepdims=True)
+    expd = np.exp(shifted)
+    norm = expd.sum(axis=1, keepdims=True)
+    logp = shifted - np.log(norm)
+    wt = weights[:, None] * targets
+    loss = -float(np.sum(wt * logp))
+    grad = (expd / norm) * wt.sum(axis=1, keepdims=True) - wt
     return loss, grad
 
 
@@ -158,16 +176,18 @@ def softmax_block(
     converged), ``converged`` False when L-BFGS stopped on ``maxiter``.
     """
     k, _, f = z.shape
+    zt = np.swapaxes(z, 1, 2)
 
     def fun(theta: Array) -> tuple[float, Array]:
         c = theta[: k * f].reshape(k, f)
-        b = theta[k * f :]
-        logits = np.matmul(z, c[:, :, None])[:, :, 0].T + b
+        logits = np.matmul(z, c[:, :, None])[:, :, 0].T + theta[k * f :]
         loss, grad = softmax_loss(logits, targets, weights)
-        gc = np.matmul(np.swapaxes(z, 1, 2), grad.T[:, :, None])[:, :, 0]
-        loss += alpha * float(np.sum(c * c))
-        gc += 2.0 * alpha * c
-        return loss, np.concatenate([gc.ravel(), grad.sum(axis=0)])
+        out = np.empty_like(theta)
+        gc = out[: k * f].reshape(k, f)
+        np.matmul(zt, grad.T[:, :, None], out=gc[:, :, None])
+        gc += (2.0 * alpha) * c
+        out[k * f :] = grad.sum(axis=0)
+        return loss + alpha * float(c.ravel() @ c.ravel()), out
 
     theta0 = np.concatenate([coef.ravel(), bias])
     f0 = fun(theta0)[0]
@@ -249,3 +269,136 @@ def _balance_matrix(factors: list[Array]) -> list[Array]:
         out[:, : new.shape[2], :] = np.swapaxes(new, 1, 2)[:, :rank]
         factors[d] = out
     return factors
+
+
+class Moments:
+    """Weighted second moments of the centred samples and outputs, one set per
+    weight vector: the N-free form of the ridge blocks (docs/equations.md, eq. (B'')).
+
+    With ``z_n = T x_n`` (the design rows of (A) are linear in the sample), every
+    quantity a block needs is a contraction of these moments with the Khatri-Rao
+    product of the other modes, so a sweep costs nothing in N once the moments are
+    built (``S * n * P^2`` multiply-adds).
+
+    Parameters
+    ----------
+    Xc : (n, P) centred samples
+    Y : (n, J) outputs
+    weights : (S, n) non-negative weights, one row per moment set
+    shape : the tensor shape of a sample
+    """
+
+    def __init__(self, Xc: Array, Y: Array, weights: Array, shape: tuple[int, ...]):
+        self.shape = shape
+        mass = weights.sum(axis=1)
+        self.mass = mass
+        safe = np.where(mass > 0, mass, 1.0)[:, None]
+        self.xbar = weights @ Xc / safe  # (S, P)
+        self.ybar = weights @ Y / safe  # (S, J)
+        s, p = self.xbar.shape
+        self.cxx = np.empty((s, p, p))
+        self.cyx = np.empty((s, p, Y.shape[1]))
+        self.cyy = np.empty((s, Y.shape[1], Y.shape[1]))
+        for i in range(s):
+            xw = Xc - self.xbar[i]
+            yw = Y - self.ybar[i]
+            root = np.sqrt(weights[i])[:, None]
+            xs = xw * root
+            # symmetric rank-n update: half the work of a GEMM (upper triangle)
+            upper = dsyrk(1.0, xs.T)
+            self.cxx[i] = upper + np.triu(upper, 1).T
+            self.cyx[i] = xs.T @ (yw * root)
+            self.cyy[i] = (yw * weights[i][:, None]).T @ yw
+        flat = np.arange(p).reshape(shape)
+        self._perm = [np.moveaxis(flat, d, 0).reshape(-1) for d in range(len(shape))]
+        self._cxx_mode: dict[int, Array] = {}
+
+    def _unfolded_cxx(self, mode: int) -> Array:
+        """cxx with rows and columns in mode-``mode`` unfolding order (cached)."""
+        if mode not in self._cxx_mode:
+            perm = self._perm[mode]
+            self._cxx_mode[mode] = np.ascontiguousarray(self.cxx[:, perm][:, :, perm])
+        return self._cxx_mode[mode]
+
+    def ridge_block(
+        self,
+        which: Array,
+        factors: list[Array],
+        mode: int,
+        u: Array,
+        v: Array | None,
+        c: Array | None,
+        alpha: float,
+    ) -> tuple[Array, Array, Array]:
+        """Exact weighted ridge block of (B) for G groups, from the moments.
+
+        Group g uses moment set ``which[g]`` and the target ``t = Y u_g - Xc v_g +
+        c_g`` (u: (G, J), v: (G, P) in natural order or None, c: (G,) or None), a
+        form that covers both a plain output and the precision-corrected target of
+        the TME expert step (E). Returns (coef (G, F), intercept (G,), weighted sum
+        of squared residuals (G,)).
+        """
+        i_d = self.shape[mode]
+        kr = other_modes_khatri_rao(factors, mode)  # (G, Q, R)
+        g, q, r = kr.shape
+        f = i_d * r
+        p = i_d * q
+        cxx = self._unfolded_cxx(mode)  # (S, P, P) in unfolding order
+        perm = self._perm[mode]
+        vd = None if v is None else v[:, perm]
+        gram = np.empty((g, f, f))
+        cv = np.zeros((g, p))
+        # One GEMM per moment set over all of its groups: gram = T C T^T with
+        # T x = vec(X_(d) B), i.e. both Q indices of C contracted with B.
+        for s in np.unique(which):
+            idx = np.flatnonzero(which == s)
+            krs = kr[idx]  # (Gs, Q, R)
+            t1 = cxx[s].reshape(p * i_d, q) @ np.swapaxes(krs, 0, 1).reshape(q, -1)
+            t1 = t1.reshape(i_d, q, i_d, len(idx), r).transpose(3, 0, 2, 4, 1)
+            t2 = np.matmul(t1.reshape(len(idx), -1, q), krs)  # (Gs, I*I*R, R)
+            t2 = t2.reshape(len(idx), i_d, i_d, r, r).transpose(0, 1, 4, 2, 3)
+            gram[idx] = t2.reshape(len(idx), f, f)
+            if vd is not None:
+                cv[idx] = vd[idx] @ cxx[s]  # C is symmetric
+        # cross moment of the design with the target: T (Cyx u - C v)
+        cvec = np.einsum("gpj,gj->gp", self.cyx[which], u)[:, perm]
+        tbar = np.einsum("gj,gj->g", self.ybar[which], u)
+        stt = np.einsum("gj,gjk,gk->g", u, self.cyy[which], u)
+        if vd is not None:
+            cyxu = cvec
+            cvec = cvec - cv
+            tbar = tbar - np.einsum("gp,gp->g", self.xbar[which], v)
+            stt = stt - 2 * np.einsum("gp,gp->g", cyxu, vd)
+            stt = stt + np.einsum("gp,gp->g", cv, vd)
+        if c is not None:
+            tbar = tbar + c
+        rhs = np.matmul(cvec.reshape(g, i_d, q), kr).reshape(g, f)
+        xbar = self.xbar[which][:, perm]
+        zbar = np.matmul(xbar.reshape(g, i_d, q), kr).reshape(g, f)
+        lhs = gram.copy()
+        lhs[:, np.arange(f), np.arange(f)] += alpha
+        coef = _solve_spd(lhs, rhs)
+        sse = stt - 2 * np.einsum("gf,gf->g", coef, rhs)
+        sse += np.einsum("gf,gfh,gh->g", coef, gram, coef)
+        return coef, tbar - np.einsum("gf,gf->g", zbar, coef), np.maximum(sse, 0.0)
+
+    def residual_scatter(self, which: int, weights: Array, bias: Array) -> Array:
+        """sum_n h_n r_n r_n^T for r = y - bias - W x with dense W (J, P)."""
+        cw = self.cyx[which].T @ weights.T  # (J, J): Cyx^T W^T
+        wcw = weights @ self.cxx[which] @ weights.T
+        mean = self.ybar[which] - bias - weights @ self.xbar[which]
+        scatter = self.cyy[which] - cw - cw.T + wcw
+        return scatter + self.mass[which] * np.outer(mean, mean)
+
+
+def use_moments(shape: tuple[int, ...], rank: int, groups: int) -> bool:
+    """Whether the N-free moment form of the ridge blocks is the cheaper one.
+
+    Building the moments costs ``n P^2`` per weight set and makes every later
+    sweep free; the direct form costs ``n sum_d (I_d R)^2`` per group and sweep.
+    The moments win when P is small and there are several groups (outputs) or
+    sweeps; their P x P memory caps P.
+    """
+    p = int(np.prod(shape))
+    direct = groups * sum((i * rank) ** 2 for i in shape)
+    return len(shape) >= 2 and p <= 1024 and p * p <= 10 * direct

@@ -27,13 +27,15 @@ from .ridge import fit_ridge_factors
 __all__ = ["TensorMixtureOfExperts"]
 
 _INITS = ("auto", "labels", "kmeans", "random")
-#: ALS sweeps of the experts in the first M-step (from the initial responsibilities).
-_START_SWEEPS = 50
+#: ALS sweeps of the experts in the first M-step (from the initial responsibilities):
+#: free once the moments are built, a pass over the data each in the direct form.
+_START_SWEEPS_MOMENTS = 50
+_START_SWEEPS_DIRECT = 10
 #: Gate sweeps, and L-BFGS iterations per block, in the first M-step.
 _START_GATE_SWEEPS = 5
 _START_GATE_MAXITER = 50
 #: L-BFGS iterations per gate block in each EM iteration (warm-started).
-_GATE_BLOCK_MAXITER = 15
+_GATE_BLOCK_MAXITER = 10
 #: Responsibility mass (in samples) below which an expert counts as collapsed.
 _COLLAPSE_MASS = 1.0
 
@@ -448,6 +450,7 @@ class _State:
         self.expert_bias = np.zeros((0, 0))
         self.cov = np.zeros((0, 0, 0))
         self.mu = np.zeros((0, 0, 0))  # (K, n, J) expert means on the training set
+        self.gate_logits = np.zeros((0, 0))  # (n, K) on the training set
         self.history: list[float] = []
         self.converged = False
         self.collapsed: set[int] = set()
@@ -478,6 +481,7 @@ class _Problem:
         self.groups = [
             [e for e in range(self.k) if ranks[e] == r] for r in sorted(set(ranks))
         ]
+        self.use_moments = _cp.use_moments(shape, max(ranks), self.j)
 
     # The first M-step: experts and gate fitted to the initial responsibilities.
     def start(self, resp: NDArray, rng: np.random.Generator) -> _State:
@@ -499,7 +503,11 @@ class _Problem:
         )
         s.expert_factors = [[] for _ in range(self.k)]
         s.expert_bias = np.zeros((self.k, self.j))
-        s.mu = np.zeros((self.k, self.n, self.j))
+        moments = (
+            _cp.Moments(self.Xc, self.Y, resp.T, self.shape)
+            if self.use_moments
+            else None
+        )
         for group in self.groups:
             # every (expert, output) pair of the group is one weighted CP ridge
             w = np.repeat(resp[:, group].T, self.j, axis=0)  # (G * J, n)
@@ -516,17 +524,18 @@ class _Problem:
                 w,
                 factors,
                 self.expert_alpha,
-                _START_SWEEPS,
+                _START_SWEEPS_MOMENTS if moments is not None else _START_SWEEPS_DIRECT,
                 1e-6,
+                moments=moments,
+                moment_sets=np.repeat(np.asarray(group), self.j),
             )
-            dense = _cp.dense_weights(factors)
             for i, e in enumerate(group):
                 rows = slice(i * self.j, (i + 1) * self.j)
                 s.expert_factors[e] = [f[rows].copy() for f in factors]
                 s.expert_bias[e] = bias[rows]
-                s.mu[e] = self.Xc @ dense[rows].T + bias[rows]
         s.cov = np.stack([np.eye(self.j)] * self.k)
-        self._update_covariances(s, resp)
+        self._forward(s)
+        self._update_covariances(s, resp, moments)
         return s
 
     def run_em(self, s: _State, max_iter: int, tol: float, verbose: int) -> None:
@@ -542,12 +551,20 @@ class _Problem:
                 s.converged = True
                 return
 
+    def _forward(self, s: _State) -> None:
+        """Gate logits and expert means on the training set, in one GEMM."""
+        dense = np.concatenate(
+            [_cp.dense_weights(s.gate_factors)]
+            + [_cp.dense_weights(f) for f in s.expert_factors]
+        )
+        out = self.Xc @ dense.T
+        s.gate_logits = out[:, : self.k] + s.gate_bias
+        s.mu = out[:, self.k :].reshape(self.n, self.k, self.j).transpose(1, 0, 2)
+        s.mu = s.mu + s.expert_bias[:, None, :]
+
     def _e_step(self, s: _State) -> tuple[NDArray, float]:
-        logits = np.zeros((self.n, self.k)) + s.gate_bias
-        z = _cp.block_features(self.unfolded[0], s.gate_factors, 0)
-        coef = np.swapaxes(s.gate_factors[0], 1, 2).reshape(self.k, -1)
-        logits += np.matmul(z, coef[:, :, None])[:, :, 0].T
-        log_joint = log_softmax(logits, axis=1) + _log_gaussians(self.Y, s.mu, s.cov)
+        log_gate = log_softmax(s.gate_logits, axis=1)
+        log_joint = log_gate + _log_gaussians(self.Y, s.mu, s.cov)
         log_norm = logsumexp(log_joint, axis=1)
         resp = np.exp(log_joint - log_norm[:, None])
         return resp, float(np.sum(log_norm)) - self._penalty(s)
@@ -563,57 +580,129 @@ class _Problem:
         return gate + experts
 
     def _m_step(self, s: _State, resp: NDArray) -> None:
-        s.gate_factors, s.gate_bias, *_ = fit_softmax_factors(
-            self.unfolded,
-            resp,
-            np.ones(self.n),
-            s.gate_factors,
-            s.gate_bias,
-            self.gate_alpha,
-            1,
-            1e-6,
-            _GATE_BLOCK_MAXITER,
-        )
+        """One sweep over the modes. Per mode, one pass over the data gives the
+        features of the gate and (direct form) of every expert and output; the
+        gate block, then the expert blocks, are updated from them."""
+        ones = np.ones(self.n)
         mass = resp.sum(axis=0)
         s.collapsed.update(int(e) for e in np.flatnonzero(mass < _COLLAPSE_MASS))
         prec = np.linalg.inv(s.cov)  # (K, J, J)
-        for j in range(self.j):
-            for d in range(len(self.shape)):
-                for group in self.groups:
-                    self._expert_block(s, resp, prec, group, j, d)
+        # ratio[k, j, l] = S_jl / S_jj off the diagonal: the precision correction
+        # of the targets in eq. (E)
+        ratio = prec / np.diagonal(prec, axis1=1, axis2=2)[:, :, None]
+        ratio[:, np.arange(self.j), np.arange(self.j)] = 0.0
+        moments = None
+        if self.use_moments:
+            moments = _cp.Moments(self.Xc, self.Y, resp.T, self.shape)
+        for d in range(len(self.shape)):
+            sets = [s.gate_factors]
+            if moments is None:
+                sets += [self._stacked(s, group) for group in self.groups]
+            feats = _cp.block_features_many(self.unfolded[d], sets, d)
+            z = feats[0]
+            coef = np.swapaxes(s.gate_factors[d], 1, 2).reshape(self.k, -1)
+            coef, s.gate_bias, _, _ = _cp.softmax_block(
+                z,
+                coef,
+                s.gate_bias,
+                resp,
+                ones,
+                self.gate_alpha,
+                _GATE_BLOCK_MAXITER,
+                1e-6,
+            )
+            s.gate_factors[d] = np.swapaxes(
+                coef.reshape(self.k, -1, self.gate_rank), 1, 2
+            ).copy()
+            s.gate_logits = np.matmul(z, coef[:, :, None])[:, :, 0].T + s.gate_bias
+            for i, group in enumerate(self.groups):
+                if moments is None:
+                    self._expert_block_direct(s, resp, ratio, group, d, feats[1 + i])
+                else:
+                    self._expert_block_moments(s, moments, ratio, group, d)
+        _cp.rebalance(s.gate_factors)  # same gate, smaller penalty
         for factors in s.expert_factors:
             _cp.rebalance(factors)  # same means, smaller penalty
-        self._update_covariances(s, resp)
+        if moments is not None:
+            self._forward(s)
+        self._update_covariances(s, resp, moments)
 
-    def _expert_block(
-        self, s: _State, resp: NDArray, prec: NDArray, group: list[int], j: int, d: int
-    ) -> None:
-        """Exact update of mode d of output j for the experts in ``group``: a
-        weighted ridge on targets corrected for the other outputs through the
-        precision (docs/equations.md, eq. (E))."""
-        g = np.asarray(group)
-        rank = self.ranks[group[0]]
-        stacked = [
-            np.stack([s.expert_factors[e][m][j] for e in group])
+    def _stacked(self, s: _State, group: list[int]) -> list[NDArray]:
+        """Factors of every (expert, output) pair of ``group``: (G * J, R, I_d)."""
+        return [
+            np.concatenate([s.expert_factors[e][m] for e in group])
             for m in range(len(self.shape))
         ]
-        resid = self.Y[None] - s.mu[g]  # (G, n, J)
-        ratio = prec[g, j, :] / prec[g, j, j][:, None]  # (G, J)
-        ratio[:, j] = 0.0
-        target = self.Y[:, j][None] + np.einsum("gnl,gl->gn", resid, ratio)
-        z = _cp.block_features(self.unfolded[d], stacked, d)
-        coef, bias = _cp.ridge_block(z, resp[:, g].T, target, self.expert_alpha)
+
+    def _store(
+        self, s: _State, group: list[int], j: int, d: int, coef: NDArray, bias: NDArray
+    ) -> None:
+        rank = self.ranks[group[0]]
         new = np.swapaxes(coef.reshape(len(group), -1, rank), 1, 2)
         for i, e in enumerate(group):
             s.expert_factors[e][d][j] = new[i]
             s.expert_bias[e, j] = bias[i]
-        s.mu[g, :, j] = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
 
-    def _update_covariances(self, s: _State, resp: NDArray) -> None:
+    def _expert_block_direct(
+        self,
+        s: _State,
+        resp: NDArray,
+        ratio: NDArray,
+        group: list[int],
+        d: int,
+        z_all: NDArray,
+    ) -> None:
+        """Exact update of mode d of every output for the experts in ``group``: a
+        weighted ridge on targets corrected for the other outputs through the
+        precision (docs/equations.md, eq. (E)). Outputs in turn (Gauss-Seidel)."""
+        g = np.asarray(group)
+        # z_all holds the mode-d features of every (expert, output) pair: output
+        # j's mode-d features do not depend on any output's mode-d factor
+        for j in range(self.j):
+            rows = np.arange(len(group)) * self.j + j
+            z = z_all[rows]
+            resid = self.Y[None] - s.mu[g]  # (G, n, J)
+            target = self.Y[:, j][None] + np.einsum("gnl,gl->gn", resid, ratio[g, j])
+            coef, bias = _cp.ridge_block(z, resp[:, g].T, target, self.expert_alpha)
+            self._store(s, group, j, d, coef, bias)
+            s.mu[g, :, j] = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
+
+    def _expert_block_moments(
+        self, s: _State, moments: _cp.Moments, ratio: NDArray, group: list[int], d: int
+    ) -> None:
+        """Eq. (E) from the responsibility-weighted moments: no pass over the data."""
+        g = np.asarray(group)
+        dense = np.stack([_cp.dense_weights(s.expert_factors[e]) for e in group])
+        for j in range(self.j):
+            a = ratio[g, j]  # (G, J)
+            u = a.copy()
+            u[:, j] = 1.0
+            v = np.einsum("gl,glp->gp", a, dense)
+            c = -np.einsum("gl,gl->g", a, s.expert_bias[g])
+            stacked = [
+                np.stack([s.expert_factors[e][m][j] for e in group])
+                for m in range(len(self.shape))
+            ]
+            coef, bias, _ = moments.ridge_block(
+                g, stacked, d, u, v, c, self.expert_alpha
+            )
+            self._store(s, group, j, d, coef, bias)
+            for i, e in enumerate(group):
+                dense[i, j] = _cp.dense_weights(
+                    [f[j : j + 1] for f in s.expert_factors[e]]
+                )[0]
+
+    def _update_covariances(
+        self, s: _State, resp: NDArray, moments: _cp.Moments | None
+    ) -> None:
         mass = np.maximum(resp.sum(axis=0), 1e-12 * self.n)
         for e in range(self.k):
-            r = self.Y - s.mu[e]
-            scatter = (r * resp[:, e : e + 1]).T @ r
+            if moments is not None:
+                dense = _cp.dense_weights(s.expert_factors[e])
+                scatter = moments.residual_scatter(e, dense, s.expert_bias[e])
+            else:
+                r = self.Y - s.mu[e]
+                scatter = (r * resp[:, e : e + 1]).T @ r
             norms = _cp.factor_norms_sq(s.expert_factors[e])
             cov = scatter + np.diag(self.expert_alpha * norms + self.eps)
             s.cov[e] = 0.5 * (cov + cov.T) / mass[e]

@@ -28,6 +28,8 @@ def fit_ridge_factors(
     alpha: float,
     max_sweeps: int,
     tol: float,
+    moments: _cp.Moments | None = None,
+    moment_sets: NDArray | None = None,
 ) -> tuple[list[NDArray], NDArray, int, bool]:
     """Weighted ALS for G independent CP ridge problems sharing one design.
 
@@ -41,6 +43,10 @@ def fit_ridge_factors(
     max_sweeps : maximum number of sweeps over the modes
     tol : stop when a sweep lowers the penalised objective (summed over the
         groups) by less than ``tol`` relative
+    moments : optional weighted moments of (samples, outputs); when given, every
+        block is solved from them (docs/equations.md, eq. (B'')) and target row
+        g must be output ``g % n_outputs`` of the moments' outputs, weighted by
+        moment set ``moment_sets[g]`` (default 0)
 
     Returns
     -------
@@ -50,19 +56,27 @@ def fit_ridge_factors(
     rank = factors[0].shape[1]
     g = targets.shape[0]
     w = np.broadcast_to(weights, targets.shape)
+    if moments is not None:
+        n_out = moments.ybar.shape[1]
+        which = np.zeros(g, dtype=int) if moment_sets is None else moment_sets
+        u = np.eye(n_out)[np.arange(g) % n_out]
     previous = np.inf
     bias = np.zeros(g)
     for sweep in range(1, max_sweeps + 1):
         for d in range(n_modes):
-            z = _cp.block_features(unfolded[d], factors, d)
-            coef, bias = _cp.ridge_block(z, w, targets, alpha)
+            if moments is None:
+                z = _cp.block_features(unfolded[d], factors, d)
+                coef, bias = _cp.ridge_block(z, w, targets, alpha)
+            else:
+                coef, bias, sse = moments.ridge_block(
+                    which, factors, d, u, None, None, alpha
+                )
             factors[d] = np.swapaxes(coef.reshape(g, -1, rank), 1, 2).copy()
         _cp.rebalance(factors)  # same tensors, smaller penalty
-        fitted = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
-        objective = float(
-            np.sum(w * (targets - fitted) ** 2)
-            + alpha * np.sum(_cp.factor_norms_sq(factors))
-        )
+        if moments is None:
+            fitted = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
+            sse = np.sum(w * (targets - fitted) ** 2, axis=1)
+        objective = float(np.sum(sse) + alpha * np.sum(_cp.factor_norms_sq(factors)))
         # A single mode is solved exactly by one sweep.
         if n_modes == 1 or previous - objective <= tol * abs(objective):
             return factors, bias, sweep, True
@@ -191,8 +205,11 @@ class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
             check_random_state(self.random_state).randint(2**31 - 1)
         )
         factors = _cp.init_factors(cross.reshape(-1, *shape), rank, rng)
+        moments = None
+        if _cp.use_moments(shape, rank, len(targets)):
+            moments = _cp.Moments(Xc, targets.T, sw[None], shape)
         factors, bias, n_iter, converged = fit_ridge_factors(
-            unfolded, targets, sw, factors, alpha, max_iter, tol
+            unfolded, targets, sw, factors, alpha, max_iter, tol, moments
         )
         if not converged:
             warnings.warn(
