@@ -6,7 +6,13 @@ ValueError, so ``except ValueError`` keeps working.
 
 from __future__ import annotations
 
-__all__ = ["CollapsedExpertWarning", "ModelFormatError", "TmeError"]
+__all__ = [
+    "CollapsedExpertWarning",
+    "InputError",
+    "ModelFileNotFoundError",
+    "ModelFormatError",
+    "TmeError",
+]
 
 
 class TmeError(Exception):
@@ -19,6 +25,16 @@ class ModelFormatError(TmeError, ValueError):
     The message names the tensor or metadata key, what was expected and what was
     found.
     """
+
+
+class ModelFileNotFoundError(TmeError, FileNotFoundError):
+    """A model file path does not exist."""
+
+
+class InputError(TmeError, ValueError):
+    """A sample or output buffer handed to a predictor has the wrong shape, dtype
+    or layout, or holds a NaN or an infinite value; the message says what was
+    expected and what was found."""
 
 
 class CollapsedExpertWarning(UserWarning):

@@ -1,0 +1,420 @@
+//! The per-sample kernel: out = x^T W for a row-major, 64-byte aligned weight matrix.
+//! An AVX2+FMA build chosen at run time (x86-64) and a portable build; both are tested against the naive evaluator.
+
+use std::ops::{Add, Mul};
+
+/// Which build of the per-sample matrix-vector kernel a [`Predictor`](crate::Predictor) runs.
+///
+/// [`Kernel::detect`] picks the fastest one this CPU supports; the portable kernel is
+/// always available (and is what non-x86-64 targets run).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Kernel {
+    /// Plain Rust, vectorised by the compiler for the baseline target (SSE2 on x86-64).
+    Portable,
+    /// Compiled with `avx2` and `fma` enabled, used only when the CPU reports both at run time.
+    Avx2Fma,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU supports.
+    pub fn detect() -> Kernel {
+        if Kernel::Avx2Fma.is_available() {
+            Kernel::Avx2Fma
+        } else {
+            Kernel::Portable
+        }
+    }
+
+    /// Whether this CPU can run the kernel.
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            Kernel::Avx2Fma => avx2_fma_detected(),
+        }
+    }
+
+    /// A short name (`"portable"` or `"avx2+fma"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            Kernel::Avx2Fma => "avx2+fma",
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn avx2_fma_detected() -> bool {
+    std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn avx2_fma_detected() -> bool {
+    false
+}
+
+/// Columns are padded to a multiple of this many f64 (one 256-bit vector).
+pub(crate) const LANES_F64: usize = 4;
+/// Columns are padded to a multiple of this many f32 (one 256-bit vector).
+pub(crate) const LANES_F32: usize = 8;
+
+/// Widest column block kept in registers: 12 (AVX2) of the 16 vector registers hold
+/// accumulators; the portable build has only 128-bit registers, so it takes fewer columns.
+const MAX_BLOCK_AVX_F64: usize = 48;
+const MAX_BLOCK_AVX_F32: usize = 96;
+const MAX_BLOCK_PORTABLE_F64: usize = 24;
+const MAX_BLOCK_PORTABLE_F32: usize = 32;
+
+/// A zero-initialised buffer whose first element sits on a 64-byte boundary. The kernel's
+/// 256-bit loads then never straddle a cache line; unaligned rows cost about 1.5x
+/// (measured: 1.43 us vs 0.90 us for 320 x 44 f64).
+#[derive(Debug)]
+pub(crate) struct AlignedBuf<T> {
+    buf: Vec<T>,
+    start: usize,
+    len: usize,
+}
+
+impl<T: Copy + Default> AlignedBuf<T> {
+    pub(crate) fn zeroed(len: usize) -> AlignedBuf<T> {
+        let slack = 64 / std::mem::size_of::<T>().max(1);
+        let buf = vec![T::default(); len + slack];
+        let offset = buf.as_ptr().align_offset(64);
+        // align_offset may refuse (returns usize::MAX); an unaligned buffer is only slower.
+        let start = if offset <= slack { offset } else { 0 };
+        AlignedBuf { buf, start, len }
+    }
+
+    pub(crate) fn as_slice(&self) -> &[T] {
+        &self.buf[self.start..self.start + self.len]
+    }
+
+    pub(crate) fn as_mut_slice(&mut self) -> &mut [T] {
+        &mut self.buf[self.start..self.start + self.len]
+    }
+}
+
+impl<T: Copy + Default> Clone for AlignedBuf<T> {
+    fn clone(&self) -> Self {
+        let mut other = AlignedBuf::zeroed(self.len);
+        other.as_mut_slice().copy_from_slice(self.as_slice());
+        other
+    }
+}
+
+pub(crate) trait Float: Copy + Default + Add<Output = Self> + Mul<Output = Self> {
+    fn fused(self, a: Self, b: Self) -> Self;
+}
+
+impl Float for f64 {
+    #[inline(always)]
+    fn fused(self, a: f64, b: f64) -> f64 {
+        self.mul_add(a, b)
+    }
+}
+
+impl Float for f32 {
+    #[inline(always)]
+    fn fused(self, a: f32, b: f32) -> f32 {
+        self.mul_add(a, b)
+    }
+}
+
+/// One block of `W` columns starting at `c0`: out[c0..c0+W] = sum_p x[p] * w[p, c0..c0+W].
+/// The accumulators are a fixed-size array, so the compiler keeps them in registers and
+/// streams each weight row once. `FMA` selects fused multiply-adds (only where the
+/// target feature makes them an instruction, not a libm call). `R` independent sets of
+/// accumulators take rows in turn: a narrow block has too few accumulators to hide the
+/// latency of an add, so it runs R chains per column instead of one.
+#[inline(always)]
+fn block<T: Float, const W: usize, const R: usize, const FMA: bool>(
+    w: &[T],
+    stride: usize,
+    c0: usize,
+    x: &[T],
+    out: &mut [T],
+) {
+    #[inline(always)]
+    fn step<T: Float, const W: usize, const FMA: bool>(
+        acc: &mut [T; W],
+        row: &[T],
+        c0: usize,
+        xp: T,
+    ) {
+        let Some(r) = row.get(c0..).and_then(|r| r.first_chunk::<W>()) else {
+            return;
+        };
+        for j in 0..W {
+            acc[j] = if FMA {
+                xp.fused(r[j], acc[j])
+            } else {
+                acc[j] + xp * r[j]
+            };
+        }
+    }
+    let mut acc = [[T::default(); W]; R];
+    let group = stride * R;
+    let x_groups = x.chunks_exact(R);
+    let x_rest = x_groups.remainder();
+    let w_groups = w.chunks_exact(group);
+    let w_rest = &w[(x.len() / R) * group..];
+    for (rows, xs) in w_groups.zip(x_groups) {
+        for r in 0..R {
+            step::<T, W, FMA>(&mut acc[r], &rows[r * stride..], c0, xs[r]);
+        }
+    }
+    for (row, &xp) in w_rest.chunks_exact(stride).zip(x_rest) {
+        step::<T, W, FMA>(&mut acc[0], row, c0, xp);
+    }
+    let Some(o) = out.get_mut(c0..c0 + W) else {
+        return;
+    };
+    o.copy_from_slice(&acc[0]);
+    for a in &acc[1..] {
+        for (oj, &aj) in o.iter_mut().zip(a) {
+            *oj = *oj + aj;
+        }
+    }
+}
+
+/// Any width: only reached if a block width is not one of the instantiated ones.
+#[inline(always)]
+fn block_any<T: Float>(w: &[T], stride: usize, c0: usize, width: usize, x: &[T], out: &mut [T]) {
+    let Some(o) = out.get_mut(c0..c0 + width) else {
+        return;
+    };
+    o.fill(T::default());
+    for (row, &xp) in w.chunks_exact(stride).zip(x) {
+        let Some(r) = row.get(c0..c0 + width) else {
+            return;
+        };
+        for (a, &b) in o.iter_mut().zip(r) {
+            *a = *a + xp * b;
+        }
+    }
+}
+
+/// Splits `cols` (a multiple of `lane`) into blocks of nearly equal width, each a multiple
+/// of `lane` and at most `max`: a narrow last block would be latency-bound and cost as
+/// much as a full one.
+#[inline(always)]
+fn block_width(cols: usize, lane: usize, max: usize) -> usize {
+    let n_blocks = cols.div_ceil(max).max(1);
+    cols.div_ceil(n_blocks).div_ceil(lane) * lane
+}
+
+macro_rules! gemv_body {
+    ($t:ty, $fma:expr, $max:expr, $lane:expr, $w:ident, $stride:ident, $cols:ident, $x:ident, $out:ident,
+     [$($n:literal => $r:literal),*]) => {{
+        let bw = block_width($cols, $lane, $max);
+        let mut c0 = 0;
+        while c0 < $cols {
+            let width = bw.min($cols - c0);
+            match width {
+                $( $n => block::<$t, $n, $r, $fma>($w, $stride, c0, $x, $out), )*
+                _ => block_any::<$t>($w, $stride, c0, width, $x, $out),
+            }
+            c0 += width;
+        }
+    }};
+}
+
+fn gemv_f64_portable(w: &[f64], stride: usize, cols: usize, x: &[f64], out: &mut [f64]) {
+    gemv_body!(f64, false, MAX_BLOCK_PORTABLE_F64, LANES_F64, w, stride, cols, x, out,
+        [4 => 4, 8 => 2, 12 => 2, 16 => 1, 20 => 1, 24 => 1]);
+}
+
+fn gemv_f32_portable(w: &[f32], stride: usize, cols: usize, x: &[f32], out: &mut [f32]) {
+    gemv_body!(f32, false, MAX_BLOCK_PORTABLE_F32, LANES_F32, w, stride, cols, x, out,
+        [8 => 4, 16 => 2, 24 => 1, 32 => 1]);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gemv_f64_avx2(w: &[f64], stride: usize, cols: usize, x: &[f64], out: &mut [f64]) {
+    gemv_body!(f64, true, MAX_BLOCK_AVX_F64, LANES_F64, w, stride, cols, x, out,
+        [4 => 4, 8 => 4, 12 => 2, 16 => 2, 20 => 1, 24 => 1, 28 => 1, 32 => 1, 36 => 1,
+         40 => 1, 44 => 1, 48 => 1]);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gemv_f32_avx2(w: &[f32], stride: usize, cols: usize, x: &[f32], out: &mut [f32]) {
+    gemv_body!(f32, true, MAX_BLOCK_AVX_F32, LANES_F32, w, stride, cols, x, out,
+        [8 => 4, 16 => 4, 24 => 2, 32 => 2, 40 => 1, 48 => 1, 56 => 1, 64 => 1, 72 => 1,
+         80 => 1, 88 => 1, 96 => 1]);
+}
+
+/// out[c] = sum_p x[p] * w[p * stride + c] for c < cols, where `cols` is a multiple of
+/// [`LANES_F64`] and at most `stride`; `w` holds `x.len()` rows of `stride` entries.
+/// `kernel` must be available on this CPU (the predictor checks it at construction).
+pub(crate) fn gemv_f64(
+    kernel: Kernel,
+    w: &[f64],
+    stride: usize,
+    cols: usize,
+    x: &[f64],
+    out: &mut [f64],
+) {
+    debug_assert!(cols <= stride && cols <= out.len() && w.len() >= x.len() * stride);
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2Fma if avx2_fma_detected() => {
+            // SAFETY: the CPU supports avx2 and fma (checked just above; the check is a
+            // cached load, negligible next to the kernel), which is all the target
+            // features of this function require.
+            unsafe { gemv_f64_avx2(w, stride, cols, x, out) }
+        }
+        _ => gemv_f64_portable(w, stride, cols, x, out),
+    }
+}
+
+/// The f32 twin of [`gemv_f64`], with `cols` a multiple of [`LANES_F32`].
+pub(crate) fn gemv_f32(
+    kernel: Kernel,
+    w: &[f32],
+    stride: usize,
+    cols: usize,
+    x: &[f32],
+    out: &mut [f32],
+) {
+    debug_assert!(cols <= stride && cols <= out.len() && w.len() >= x.len() * stride);
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2Fma if avx2_fma_detected() => {
+            // SAFETY: as in `gemv_f64`: avx2 and fma are present on this CPU.
+            unsafe { gemv_f32_avx2(w, stride, cols, x, out) }
+        }
+        _ => gemv_f32_portable(w, stride, cols, x, out),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn zero_upper() {
+    std::arch::x86_64::_mm256_zeroupper();
+}
+
+/// Clears the upper halves of the vector registers after faer's GEMM. Its AVX-512
+/// kernels return with them dirty, and every legacy-SSE instruction after that (our
+/// baseline-compiled code, glibc's exp) then runs several times slower: without this,
+/// the softmax and mixing after a batch GEMM took 2.0 us a row instead of 0.3 us.
+pub(crate) fn clear_upper_vector_state() {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx") {
+        // SAFETY: the CPU supports AVX (checked just above), the only target feature
+        // `zero_upper` needs; vzeroupper touches no memory.
+        unsafe { zero_upper() }
+    }
+}
+
+/// Rounds `n` up to a multiple of `lane`.
+pub(crate) fn round_up(n: usize, lane: usize) -> usize {
+    n.div_ceil(lane) * lane
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference(w: &[f64], stride: usize, cols: usize, x: &[f64]) -> Vec<f64> {
+        (0..cols)
+            .map(|c| {
+                x.iter()
+                    .enumerate()
+                    .map(|(p, &xp)| xp * w[p * stride + c])
+                    .sum()
+            })
+            .collect()
+    }
+
+    fn kernels() -> Vec<Kernel> {
+        [Kernel::Portable, Kernel::Avx2Fma]
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect()
+    }
+
+    #[test]
+    fn block_widths_are_even_lane_multiples() {
+        assert_eq!(block_width(44, 4, 48), 44);
+        assert_eq!(block_width(52, 4, 48), 28);
+        assert_eq!(block_width(96, 4, 48), 48);
+        assert_eq!(block_width(100, 4, 48), 36);
+        assert_eq!(block_width(4, 4, 24), 4);
+        for cols in (4..400).step_by(4) {
+            let bw = block_width(cols, 4, 48);
+            assert!(
+                bw <= 48 && bw.is_multiple_of(4) && bw > 0,
+                "cols {cols} -> {bw}"
+            );
+        }
+    }
+
+    #[test]
+    fn gemv_matches_reference_for_many_widths() {
+        for kernel in kernels() {
+            for cols in (4..=120).step_by(4) {
+                let stride = cols + 4;
+                let p = 37;
+                let mut w = AlignedBuf::<f64>::zeroed(p * stride);
+                for (i, v) in w.as_mut_slice().iter_mut().enumerate() {
+                    *v = ((i * 7919) % 201) as f64 / 100.0 - 1.0;
+                }
+                let x: Vec<f64> = (0..p).map(|i| ((i * 31) % 17) as f64 / 8.0 - 1.0).collect();
+                let mut out = vec![f64::NAN; stride];
+                gemv_f64(kernel, w.as_slice(), stride, cols, &x, &mut out);
+                let expected = reference(w.as_slice(), stride, cols, &x);
+                for c in 0..cols {
+                    assert!(
+                        (out[c] - expected[c]).abs() < 1e-12,
+                        "{kernel:?} cols {cols} c {c}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn gemv_f32_matches_reference() {
+        for kernel in kernels() {
+            for cols in (8..=200).step_by(8) {
+                let stride = cols;
+                let p = 19;
+                let mut w = AlignedBuf::<f32>::zeroed(p * stride);
+                for (i, v) in w.as_mut_slice().iter_mut().enumerate() {
+                    *v = ((i * 7919) % 201) as f32 / 100.0 - 1.0;
+                }
+                let x: Vec<f32> = (0..p).map(|i| ((i * 31) % 17) as f32 / 8.0 - 1.0).collect();
+                let mut out = vec![f32::NAN; stride];
+                gemv_f32(kernel, w.as_slice(), stride, cols, &x, &mut out);
+                let w64: Vec<f64> = w.as_slice().iter().map(|&v| v as f64).collect();
+                let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+                let expected = reference(&w64, stride, cols, &x64);
+                for c in 0..cols {
+                    assert!(
+                        (out[c] as f64 - expected[c]).abs() < 1e-4,
+                        "{kernel:?} cols {cols} c {c}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn aligned_buffers_are_aligned_and_clone_keeps_values() {
+        let mut b = AlignedBuf::<f64>::zeroed(13);
+        assert_eq!(b.as_slice().as_ptr() as usize % 64, 0);
+        b.as_mut_slice()[12] = 3.5;
+        let c = b.clone();
+        assert_eq!(c.as_slice().as_ptr() as usize % 64, 0);
+        assert_eq!(c.as_slice()[12], 3.5);
+        assert_eq!(c.as_slice().len(), 13);
+    }
+
+    #[test]
+    fn detect_returns_an_available_kernel() {
+        assert!(Kernel::detect().is_available());
+        assert!(Kernel::Portable.is_available());
+    }
+}

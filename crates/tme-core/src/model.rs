@@ -1,0 +1,486 @@
+//! The validated model: kind, input shape, K, D_out, the CP factors as read from the file,
+//! and the dense weights folded from them at load time (one matrix for gate and experts, f64 and f32).
+
+use std::fmt;
+use std::fs::File;
+use std::io::Read;
+use std::path::Path;
+
+use crate::error::{Error, FormatErrorKind};
+use crate::format::{self, dense_columns, limits};
+use crate::kernel::{round_up, AlignedBuf, LANES_F32, LANES_F64};
+
+/// The three kinds of model a file can hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModelKind {
+    /// Tensor-variate mixture of experts: a gate over K tensor ridge regression experts.
+    Tme,
+    /// Tensor ridge regression: one expert, no gate (the K = 1 case of tme).
+    Trr,
+    /// Tensor logistic regression: the gate alone, a K-class classifier.
+    Tlr,
+}
+
+impl ModelKind {
+    /// The name used in the file's `model` metadata (`"tme"`, `"trr"`, `"tlr"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModelKind::Tme => "tme",
+            ModelKind::Trr => "trr",
+            ModelKind::Tlr => "tlr",
+        }
+    }
+}
+
+impl fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A group of CP tensors sharing one rank: the K gate tensors, or the D_out weight
+/// tensors of one expert. Tensor `t` is sum_r a_r^(0) o a_r^(1) o ... o a_r^(D-1), with
+/// a_r^(d) = `vector(d, t, r)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CpFactors {
+    n_tensors: usize,
+    rank: usize,
+    input_shape: Vec<usize>,
+    /// factors[d] has shape (n_tensors, rank, input_shape[d]), C order.
+    factors: Vec<Vec<f64>>,
+}
+
+impl CpFactors {
+    pub(crate) fn new(
+        n_tensors: usize,
+        rank: usize,
+        input_shape: Vec<usize>,
+        factors: Vec<Vec<f64>>,
+    ) -> CpFactors {
+        CpFactors {
+            n_tensors,
+            rank,
+            input_shape,
+            factors,
+        }
+    }
+
+    /// Number of tensors in the group (K for the gate, D_out for an expert).
+    pub fn n_tensors(&self) -> usize {
+        self.n_tensors
+    }
+
+    /// The CP rank R shared by every tensor and mode of the group.
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// Number of modes D.
+    pub fn n_modes(&self) -> usize {
+        self.input_shape.len()
+    }
+
+    /// The input shape (I_0, ..., I_{D-1}).
+    pub fn input_shape(&self) -> &[usize] {
+        &self.input_shape
+    }
+
+    /// Factor tensor `d` as stored in the file: shape (n_tensors, rank, I_d), C order.
+    /// `None` if `d >= n_modes()`.
+    pub fn factor(&self, d: usize) -> Option<&[f64]> {
+        self.factors.get(d).map(Vec::as_slice)
+    }
+
+    /// The mode-`d` vector of rank-one term `r` of tensor `t` (length I_d), or `None`
+    /// if an index is out of range.
+    pub fn vector(&self, d: usize, t: usize, r: usize) -> Option<&[f64]> {
+        if t >= self.n_tensors || r >= self.rank {
+            return None;
+        }
+        let dim = *self.input_shape.get(d)?;
+        let start = (t * self.rank + r) * dim;
+        self.factors.get(d)?.get(start..start + dim)
+    }
+}
+
+/// The gate (tme) or the classifier (tlr): logits `a_k = bias_k + <V_k, x - m>`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gate {
+    bias: Vec<f64>,
+    factors: CpFactors,
+}
+
+impl Gate {
+    pub(crate) fn new(bias: Vec<f64>, factors: CpFactors) -> Gate {
+        Gate { bias, factors }
+    }
+
+    /// The K biases.
+    pub fn bias(&self) -> &[f64] {
+        &self.bias
+    }
+
+    /// The K CP tensors V_k.
+    pub fn factors(&self) -> &CpFactors {
+        &self.factors
+    }
+
+    /// The gate rank R_g.
+    pub fn rank(&self) -> usize {
+        self.factors.rank()
+    }
+}
+
+/// One expert: means `mu_j = bias_j + <W_j, x - m>` and an optional noise covariance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expert {
+    bias: Vec<f64>,
+    factors: CpFactors,
+    covariance: Option<Vec<f64>>,
+}
+
+impl Expert {
+    pub(crate) fn new(bias: Vec<f64>, factors: CpFactors, covariance: Option<Vec<f64>>) -> Expert {
+        Expert {
+            bias,
+            factors,
+            covariance,
+        }
+    }
+
+    /// The D_out biases.
+    pub fn bias(&self) -> &[f64] {
+        &self.bias
+    }
+
+    /// The D_out CP tensors W_j.
+    pub fn factors(&self) -> &CpFactors {
+        &self.factors
+    }
+
+    /// The expert's rank R_k.
+    pub fn rank(&self) -> usize {
+        self.factors.rank()
+    }
+
+    /// The noise covariance Sigma_k (D_out x D_out, row-major), exactly symmetric and
+    /// positive definite; required for tme, optional for trr.
+    pub fn covariance(&self) -> Option<&[f64]> {
+        self.covariance.as_deref()
+    }
+}
+
+/// The folded form used for prediction: one weight matrix for gate and experts.
+#[derive(Clone)]
+pub(crate) struct Dense {
+    /// C: gate columns first (K), then expert k output j at K + k*D_out + j.
+    pub n_columns: usize,
+    /// Row length of `w64` (C rounded up to a 256-bit vector of f64).
+    pub stride64: usize,
+    /// W, P x stride64, row-major, padding columns zero.
+    pub w64: AlignedBuf<f64>,
+    /// bias - W^T m, length C.
+    pub bias64: Vec<f64>,
+    /// Row length of `w32`.
+    pub stride32: usize,
+    /// W rounded to f32, P x stride32, row-major.
+    pub w32: AlignedBuf<f32>,
+    /// The bias as in the file (the f32 path centres x explicitly), length C.
+    pub bias_raw: Vec<f64>,
+}
+
+/// A validated tme, trr or tlr model with its weights folded for prediction.
+///
+/// Cheap to share: wrap it in an [`Arc`](std::sync::Arc) and give each thread its own
+/// [`Predictor`](crate::Predictor). `Model` is `Send + Sync` and immutable.
+#[derive(Clone)]
+pub struct Model {
+    kind: ModelKind,
+    input_shape: Vec<usize>,
+    n_inputs: usize,
+    n_experts: usize,
+    n_outputs: usize,
+    input_mean: Option<Vec<f64>>,
+    gate: Option<Gate>,
+    experts: Vec<Expert>,
+    pub(crate) dense: Dense,
+}
+
+impl fmt::Debug for Model {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Model")
+            .field("kind", &self.kind)
+            .field("input_shape", &self.input_shape)
+            .field("n_experts", &self.n_experts)
+            .field("n_outputs", &self.n_outputs)
+            .field("gate_rank", &self.gate_rank())
+            .field("expert_ranks", &self.expert_ranks())
+            .field("centered", &self.input_mean.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Model {
+    /// Parses, validates and folds a model file held in memory.
+    ///
+    /// Every defect is an [`Error::Format`] naming the tensor or metadata key; no input
+    /// makes this panic or allocate more than the [`limits`](crate::limits) allow.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Model, Error> {
+        let parsed = format::parse(bytes)?;
+        let dense = fold(&parsed);
+        Ok(Model {
+            kind: parsed.kind,
+            input_shape: parsed.input_shape,
+            n_inputs: parsed.n_inputs,
+            n_experts: parsed.n_experts,
+            n_outputs: parsed.n_outputs,
+            input_mean: parsed.input_mean,
+            gate: parsed.gate,
+            experts: parsed.experts,
+            dense,
+        })
+    }
+
+    /// Reads a model file from disk and loads it as [`Model::from_bytes`] does.
+    ///
+    /// A file that cannot be read is an [`Error::Io`] keeping the
+    /// [`std::io::ErrorKind`] (e.g. `NotFound`); a file larger than
+    /// [`MAX_FILE_BYTES`](crate::limits::MAX_FILE_BYTES) is refused before it is read.
+    pub fn load(path: impl AsRef<Path>) -> Result<Model, Error> {
+        let path = path.as_ref();
+        let io = |source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = File::open(path).map_err(io)?;
+        let declared = file.metadata().map_err(io)?.len();
+        let too_large = |found: u64| {
+            Error::format(
+                FormatErrorKind::TooLarge,
+                None,
+                format!(
+                    "file size: expected at most {} bytes, found {found}",
+                    limits::MAX_FILE_BYTES
+                ),
+            )
+        };
+        if declared > limits::MAX_FILE_BYTES {
+            return Err(too_large(declared));
+        }
+        let mut bytes = Vec::with_capacity(declared as usize);
+        file.take(limits::MAX_FILE_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(io)?;
+        if bytes.len() as u64 > limits::MAX_FILE_BYTES {
+            return Err(too_large(bytes.len() as u64));
+        }
+        Model::from_bytes(&bytes)
+    }
+
+    /// The kind of model (tme, trr or tlr).
+    pub fn kind(&self) -> ModelKind {
+        self.kind
+    }
+
+    /// The shape of one input sample (I_0, ..., I_{D-1}).
+    pub fn input_shape(&self) -> &[usize] {
+        &self.input_shape
+    }
+
+    /// P, the number of inputs of one flattened sample (product of the input shape).
+    pub fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+
+    /// K: the number of experts (tme; 1 for trr) or of classes (tlr).
+    pub fn n_experts(&self) -> usize {
+        self.n_experts
+    }
+
+    /// D_out, the number of regression outputs (0 for tlr).
+    pub fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+
+    /// Length of one prediction: D_out for tme and trr, K (class probabilities) for tlr.
+    pub fn prediction_len(&self) -> usize {
+        match self.kind {
+            ModelKind::Tlr => self.n_experts,
+            _ => self.n_outputs,
+        }
+    }
+
+    /// The input centering m (flattened, length P), if the file has `input.mean`.
+    pub fn input_mean(&self) -> Option<&[f64]> {
+        self.input_mean.as_deref()
+    }
+
+    /// The gate (tme) or classifier (tlr); `None` for trr.
+    pub fn gate(&self) -> Option<&Gate> {
+        self.gate.as_ref()
+    }
+
+    /// The experts (K for tme, 1 for trr, none for tlr).
+    pub fn experts(&self) -> &[Expert] {
+        &self.experts
+    }
+
+    /// The gate rank R_g; `None` for trr.
+    pub fn gate_rank(&self) -> Option<usize> {
+        self.gate.as_ref().map(Gate::rank)
+    }
+
+    /// The rank R_k of each expert.
+    pub fn expert_ranks(&self) -> Vec<usize> {
+        self.experts.iter().map(Expert::rank).collect()
+    }
+
+    /// The noise covariance of expert `k` (D_out x D_out, row-major), if present.
+    pub fn covariance(&self, k: usize) -> Option<&[f64]> {
+        self.experts.get(k)?.covariance()
+    }
+
+    /// Whether [`Predictor::predict_covariance`](crate::Predictor::predict_covariance)
+    /// works for this model: always for tme, for trr when the file has a covariance.
+    pub fn has_predictive_covariance(&self) -> bool {
+        match self.kind {
+            ModelKind::Tlr => false,
+            _ => self.experts.iter().all(|e| e.covariance().is_some()),
+        }
+    }
+
+    /// Number of columns C of the folded weight matrix (K + K*D_out for tme, D_out for
+    /// trr, K for tlr).
+    pub fn n_columns(&self) -> usize {
+        self.dense.n_columns
+    }
+}
+
+/// Adds the dense form of tensor `t` of `factors` into column `col` of `w` (row-major,
+/// `stride` entries a row). vec(a_0 o ... o a_{D-1}) = kron(a_0, ..., a_{D-1}) in C order.
+fn fold_tensor(
+    factors: &CpFactors,
+    t: usize,
+    col: usize,
+    w: &mut [f64],
+    stride: usize,
+    a: &mut Vec<f64>,
+    b: &mut Vec<f64>,
+) {
+    for r in 0..factors.rank() {
+        a.clear();
+        a.extend_from_slice(factors.vector(0, t, r).unwrap_or(&[]));
+        for d in 1..factors.n_modes() {
+            let v = factors.vector(d, t, r).unwrap_or(&[]);
+            b.clear();
+            for &ai in a.iter() {
+                b.extend(v.iter().map(|&vj| ai * vj));
+            }
+            std::mem::swap(a, b);
+        }
+        for (row, &ap) in w.chunks_exact_mut(stride).zip(a.iter()) {
+            row[col] += ap;
+        }
+    }
+}
+
+/// Folds all CP tensors into the dense matrix, and the centering into the bias.
+/// Sizes were bounded by the format checks (P * C <= MAX_DENSE_ENTRIES).
+fn fold(parsed: &format::Parsed) -> Dense {
+    let p = parsed.n_inputs;
+    let k = parsed.n_experts;
+    let n_out = parsed.n_outputs;
+    let n_columns = dense_columns(parsed.kind, k, n_out);
+    let stride64 = round_up(n_columns, LANES_F64);
+    let stride32 = round_up(n_columns, LANES_F32);
+    let mut w64 = AlignedBuf::<f64>::zeroed(p * stride64);
+    let mut bias_raw = vec![0.0; n_columns];
+    let (mut a, mut b) = (Vec::with_capacity(p), Vec::with_capacity(p));
+    let w = w64.as_mut_slice();
+    let mut col = 0;
+    if let Some(gate) = &parsed.gate {
+        for t in 0..k {
+            fold_tensor(gate.factors(), t, col, w, stride64, &mut a, &mut b);
+            bias_raw[col] = gate.bias()[t];
+            col += 1;
+        }
+    }
+    for expert in &parsed.experts {
+        for j in 0..n_out {
+            fold_tensor(expert.factors(), j, col, w, stride64, &mut a, &mut b);
+            bias_raw[col] = expert.bias()[j];
+            col += 1;
+        }
+    }
+    debug_assert_eq!(col, n_columns);
+
+    let mut bias64 = bias_raw.clone();
+    if let Some(m) = &parsed.input_mean {
+        for (row, &mp) in w.chunks_exact(stride64).zip(m) {
+            for (bc, &wc) in bias64.iter_mut().zip(row) {
+                *bc -= wc * mp;
+            }
+        }
+    }
+
+    let mut w32 = AlignedBuf::<f32>::zeroed(p * stride32);
+    for (r32, r64) in w32
+        .as_mut_slice()
+        .chunks_exact_mut(stride32)
+        .zip(w.chunks_exact(stride64))
+    {
+        for (a32, &a64) in r32.iter_mut().zip(&r64[..n_columns]) {
+            *a32 = a64 as f32;
+        }
+    }
+
+    Dense {
+        n_columns,
+        stride64,
+        w64,
+        bias64,
+        stride32,
+        w32,
+        bias_raw,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fold_tensor_is_the_c_order_kronecker_sum() {
+        // One tensor, rank 2, shape [2, 3].
+        let f0 = vec![1.0, 2.0, /* r=1 */ -1.0, 0.5];
+        let f1 = vec![1.0, 10.0, 100.0, /* r=1 */ 3.0, 0.0, -2.0];
+        let cp = CpFactors::new(1, 2, vec![2, 3], vec![f0, f1]);
+        let stride = 4;
+        let mut w = vec![0.0; 6 * stride];
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        fold_tensor(&cp, 0, 1, &mut w, stride, &mut a, &mut b);
+        // W[i, j] = 1*[1,10,100][j] * [1,2][i] + [-1,0.5][i] * [3,0,-2][j]
+        let expected = [1.0 - 3.0, 10.0, 100.0 + 2.0, 2.0 + 1.5, 20.0, 200.0 - 1.0];
+        for (p, e) in expected.iter().enumerate() {
+            assert_eq!(w[p * stride + 1], *e, "entry {p}");
+            assert_eq!(w[p * stride], 0.0);
+        }
+    }
+
+    #[test]
+    fn vector_indexing_checks_bounds() {
+        let cp = CpFactors::new(2, 1, vec![3], vec![vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]);
+        assert_eq!(cp.vector(0, 1, 0), Some(&[4.0, 5.0, 6.0][..]));
+        assert_eq!(cp.vector(0, 2, 0), None);
+        assert_eq!(cp.vector(0, 0, 1), None);
+        assert_eq!(cp.vector(1, 0, 0), None);
+        assert_eq!(cp.factor(0).map(<[f64]>::len), Some(6));
+    }
+
+    #[test]
+    fn kind_names_round_trip() {
+        for k in [ModelKind::Tme, ModelKind::Trr, ModelKind::Tlr] {
+            assert_eq!(k.to_string(), k.as_str());
+        }
+    }
+}

@@ -1,0 +1,150 @@
+//! A counting global allocator proves that prediction allocates nothing after the
+//! predictor is built, and that a hostile file cannot make loading allocate much.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use common::{model_file, Rng, Spec};
+use tme_core::{Kernel, Model, Predictor};
+
+/// Wraps the system allocator and counts, per thread (the test harness runs tests on
+/// several threads), the allocations and the bytes live and at peak.
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+    static LIVE: Cell<usize> = const { Cell::new(0) };
+    static PEAK: Cell<usize> = const { Cell::new(0) };
+}
+
+fn on_alloc(size: usize) {
+    // try_with: thread-locals may already be gone while a thread shuts down.
+    let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+    let _ = LIVE.try_with(|l| {
+        let now = l.get() + size;
+        l.set(now);
+        let _ = PEAK.try_with(|p| p.set(p.get().max(now)));
+    });
+}
+
+fn on_dealloc(size: usize) {
+    let _ = LIVE.try_with(|l| l.set(l.get().saturating_sub(size)));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        on_alloc(layout.size());
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        on_alloc(layout.size());
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        on_dealloc(layout.size());
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        on_dealloc(layout.size());
+        on_alloc(new_size);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    let before = allocations();
+    let v = std::hint::black_box(vec![1u8; 100]);
+    assert!(allocations() > before);
+    drop(v);
+}
+
+#[test]
+fn prediction_does_not_allocate() {
+    for kind in ["tme", "trr", "tlr"] {
+        let spec = Spec {
+            kind,
+            n_experts: if kind == "trr" { 1 } else { 3 },
+            expert_ranks: vec![2, 1, 2],
+            trr_covariance: true,
+            input_shape: vec![8, 40],
+            ..Spec::small_tme()
+        };
+        let model = Model::from_bytes(&model_file(&spec).to_bytes()).unwrap();
+        let len = model.prediction_len();
+        let k = model.n_experts();
+        let d = model.n_outputs();
+        let xs: Vec<Vec<f64>> = (0..10).map(|i| Rng::new(i).vec(320)).collect();
+        let xs32: Vec<Vec<f32>> = xs
+            .iter()
+            .map(|x| x.iter().map(|&v| v as f32).collect())
+            .collect();
+        let mut bad = xs[0].clone();
+        bad[17] = f64::NAN;
+        let (mut y, mut g, mut cov) = (vec![0.0; len], vec![0.0; k], vec![0.0; d * d]);
+        let mut y32 = vec![0.0f32; len];
+        let kernels: Vec<Kernel> = [Kernel::Portable, Kernel::Avx2Fma]
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect();
+        for kernel in kernels {
+            let mut p = Predictor::new(model.clone()).with_kernel(kernel).unwrap();
+            let before = allocations();
+            for i in 0..1000 {
+                let x = &xs[i % xs.len()];
+                p.predict(x, &mut y).unwrap();
+                p.gate(x, &mut g).unwrap();
+                p.predict_with_gate(x, &mut y, &mut g).unwrap();
+                if kind != "tlr" {
+                    p.predict_covariance(x, &mut y, &mut cov).unwrap();
+                }
+                p.predict_f32(&xs32[i % xs.len()], &mut y32).unwrap();
+                // Error paths do not allocate either.
+                assert!(p.predict(&bad, &mut y).is_err());
+                assert!(p.predict(&x[1..], &mut y).is_err());
+            }
+            let during = allocations() - before;
+            assert_eq!(
+                during, 0,
+                "{kind} {kernel:?}: {during} allocations in 1000 rounds of calls"
+            );
+            assert!(y.iter().all(|v| v.is_finite()));
+        }
+    }
+}
+
+#[test]
+fn hostile_dimensions_do_not_allocate_much() {
+    let mut f = model_file(&Spec::small_tme());
+    f.set_meta("input_shape", "[100000, 100000]");
+    let bytes = f.to_bytes();
+    PEAK.with(|p| p.set(LIVE.with(Cell::get)));
+    let start = LIVE.with(Cell::get);
+    assert!(Model::from_bytes(&bytes).is_err());
+    let peak = PEAK.with(Cell::get) - start;
+    assert!(
+        peak < 1 << 20,
+        "loading a hostile file peaked at {peak} bytes"
+    );
+    // For comparison, the real 8 x 40 model folds to a few hundred KB.
+    let spec = Spec {
+        input_shape: vec![8, 40],
+        ..Spec::small_tme()
+    };
+    let bytes = model_file(&spec).to_bytes();
+    PEAK.with(|p| p.set(LIVE.with(Cell::get)));
+    let start = LIVE.with(Cell::get);
+    let model = Model::from_bytes(&bytes).unwrap();
+    let peak = PEAK.with(Cell::get) - start;
+    assert!(peak < 1 << 20, "{peak}");
+    drop(model);
+}

@@ -1,0 +1,219 @@
+//! The fast paths (per-sample predictor with every available kernel, f32 path, batch
+//! GEMM) against the naive evaluator on the CP factors, for random models.
+
+mod common;
+
+use common::{assert_all_close, model_file, Rng, Spec};
+use proptest::prelude::*;
+use tme_core::{naive, Error, Kernel, Model, ModelKind, Parallelism, Predictor};
+
+const RTOL: f64 = 1e-12;
+const RTOL_F32: f64 = 1e-5;
+
+fn kernels() -> Vec<Kernel> {
+    [Kernel::Portable, Kernel::Avx2Fma]
+        .into_iter()
+        .filter(|k| k.is_available())
+        .collect()
+}
+
+/// Checks every fast path of `model` against the naive evaluator on `n` random samples.
+fn check_model(spec: &Spec, n: usize) {
+    let model = Model::from_bytes(&model_file(spec).to_bytes()).expect("valid model");
+    let p = model.n_inputs();
+    let k = model.n_experts();
+    let len = model.prediction_len();
+    assert_eq!(p, spec.n_inputs());
+    assert_eq!(model.n_outputs(), spec.d_out());
+    let mut rng = Rng::new(spec.seed ^ 0x5eed);
+    let xs: Vec<f64> = rng.vec(n * p).iter().map(|v| 2.0 * v).collect();
+
+    let mut want_y = Vec::new();
+    let mut want_g = Vec::new();
+    for x in xs.chunks_exact(p) {
+        let y = naive::predict(&model, x).unwrap();
+        let g = naive::gate_probabilities(&model, x).unwrap();
+        assert_eq!(y.len(), len);
+        assert_eq!(g.len(), k);
+        assert!((g.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        want_y.extend(y);
+        want_g.extend(g);
+    }
+
+    for kernel in kernels() {
+        let mut pr = Predictor::new(model.clone()).with_kernel(kernel).unwrap();
+        let tag = format!("{} {:?} {kernel:?}", spec.kind, spec.input_shape);
+        let (mut y, mut g, mut y2, mut g2) =
+            (vec![0.0; len], vec![0.0; k], vec![0.0; len], vec![0.0; k]);
+        for (i, x) in xs.chunks_exact(p).enumerate() {
+            let wy = &want_y[i * len..(i + 1) * len];
+            let wg = &want_g[i * k..(i + 1) * k];
+            pr.predict(x, &mut y).unwrap();
+            assert_all_close(&format!("{tag} predict"), &y, wy, RTOL, 1.0);
+            pr.gate(x, &mut g).unwrap();
+            assert_all_close(&format!("{tag} gate"), &g, wg, RTOL, 1.0);
+            pr.predict_with_gate(x, &mut y2, &mut g2).unwrap();
+            assert_all_close(&format!("{tag} predict_with_gate y"), &y2, wy, RTOL, 1.0);
+            assert_all_close(&format!("{tag} predict_with_gate g"), &g2, wg, RTOL, 1.0);
+
+            let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            let x_rounded: Vec<f64> = x32.iter().map(|&v| v as f64).collect();
+            let want32 = naive::predict(&model, &x_rounded).unwrap();
+            let mut y32 = vec![0.0f32; len];
+            pr.predict_f32(&x32, &mut y32).unwrap();
+            let y32: Vec<f64> = y32.iter().map(|&v| v as f64).collect();
+            assert_all_close(&format!("{tag} predict_f32"), &y32, &want32, RTOL_F32, 1.0);
+
+            let d = model.n_outputs();
+            let mut cov = vec![0.0; d * d];
+            if model.has_predictive_covariance() {
+                let want = naive::predict_covariance(&model, x).unwrap();
+                // The literal formula cancels terms of size |mu|^2.
+                let mu = naive::expert_means(&model, x).unwrap();
+                let scale = mu.iter().flatten().fold(1.0f64, |m, v| m.max(v * v));
+                pr.predict_covariance(x, &mut y, &mut cov).unwrap();
+                assert_all_close(&format!("{tag} covariance"), &cov, &want, RTOL, scale);
+                assert_all_close(&format!("{tag} covariance y"), &y, wy, RTOL, 1.0);
+                for a in 0..d {
+                    assert!(cov[a * d + a] > 0.0, "{tag}: variance must be positive");
+                    for b in 0..d {
+                        assert_eq!(cov[a * d + b], cov[b * d + a], "{tag}: symmetric");
+                    }
+                }
+            } else {
+                let err = pr.predict_covariance(x, &mut y, &mut cov).unwrap_err();
+                assert!(matches!(err, Error::Unsupported { .. }), "{err}");
+                assert!(naive::predict_covariance(&model, x).is_err());
+            }
+        }
+    }
+
+    let mut ys = vec![0.0; n * len];
+    model
+        .predict_batch(&xs, &mut ys, Parallelism::Sequential)
+        .unwrap();
+    assert_all_close("predict_batch", &ys, &want_y, RTOL, 1.0);
+    let mut ys_par = vec![0.0; n * len];
+    model
+        .predict_batch(&xs, &mut ys_par, Parallelism::Threads(2))
+        .unwrap();
+    assert_all_close("predict_batch threads", &ys_par, &want_y, RTOL, 1.0);
+    let mut gs = vec![0.0; n * k];
+    model
+        .gate_batch(&xs, &mut gs, Parallelism::Sequential)
+        .unwrap();
+    assert_all_close("gate_batch", &gs, &want_g, RTOL, 1.0);
+    let mut probs = vec![0.0; n * k];
+    let proba = model.predict_proba_batch(&xs, &mut probs, Parallelism::Sequential);
+    if model.kind() == ModelKind::Tlr {
+        proba.unwrap();
+        assert_all_close("predict_proba_batch", &probs, &want_g, RTOL, 1.0);
+    } else {
+        assert!(matches!(proba, Err(Error::Unsupported { .. })));
+    }
+}
+
+fn spec_strategy() -> impl Strategy<Value = Spec> {
+    (
+        prop_oneof![Just("tme"), Just("trr"), Just("tlr")],
+        prop::collection::vec(1usize..=4, 1..=3),
+        1usize..=4,
+        1usize..=4,
+        1usize..=3,
+        prop::collection::vec(1usize..=3, 4),
+        any::<bool>(),
+        any::<bool>(),
+        any::<u64>(),
+    )
+        .prop_map(
+            |(kind, input_shape, k, n_outputs, gate_rank, ranks, mean, trr_cov, seed)| {
+                let n_experts = match kind {
+                    "tlr" => k.max(2),
+                    "trr" => 1,
+                    _ => k,
+                };
+                Spec {
+                    kind,
+                    input_shape,
+                    n_experts,
+                    n_outputs,
+                    gate_rank,
+                    expert_ranks: ranks[..n_experts.min(4)].to_vec(),
+                    mean,
+                    trr_covariance: trr_cov,
+                    seed,
+                }
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn fast_paths_match_the_naive_evaluator(spec in spec_strategy()) {
+        check_model(&spec, 3);
+    }
+}
+
+/// Column counts from 2 to 272, so every kernel block width and the multi-block
+/// split are exercised (the random models stay below 21 columns).
+#[test]
+fn wide_and_narrow_models_match_the_naive_evaluator() {
+    let cases: &[(&str, &[usize], usize, usize)] = &[
+        ("tlr", &[5, 7], 2, 0),
+        ("tlr", &[3, 1, 2], 9, 0),
+        ("trr", &[35], 1, 13),
+        ("tme", &[5, 7], 8, 12),
+        ("tme", &[2, 3, 5], 16, 16),
+        ("tme", &[8, 40], 6, 6),
+        ("tlr", &[4, 4], 40, 0),
+    ];
+    for (i, &(kind, shape, k, d_out)) in cases.iter().enumerate() {
+        let spec = Spec {
+            kind,
+            input_shape: shape.to_vec(),
+            n_experts: k,
+            n_outputs: d_out,
+            gate_rank: 2,
+            expert_ranks: (0..k).map(|e| 1 + e % 3).collect(),
+            mean: i % 2 == 0,
+            trr_covariance: true,
+            seed: 1000 + i as u64,
+        };
+        check_model(&spec, 5);
+    }
+}
+
+/// A batch larger than one GEMM chunk (1024 rows) still matches the predictor.
+#[test]
+fn batches_span_several_chunks() {
+    let spec = Spec::small_tme();
+    let model = Model::from_bytes(&model_file(&spec).to_bytes()).unwrap();
+    let p = model.n_inputs();
+    let n = 2500;
+    let xs = Rng::new(3).vec(n * p);
+    let mut ys = vec![0.0; n * 2];
+    model
+        .predict_batch(&xs, &mut ys, Parallelism::Sequential)
+        .unwrap();
+    let mut pr = Predictor::new(model);
+    let mut y = [0.0; 2];
+    for (i, x) in xs.chunks_exact(p).enumerate() {
+        pr.predict(x, &mut y).unwrap();
+        assert_all_close(&format!("row {i}"), &ys[i * 2..i * 2 + 2], &y, RTOL, 1.0);
+    }
+}
+
+/// An empty batch is valid and writes nothing.
+#[test]
+fn empty_batch_is_ok() {
+    let model = Model::from_bytes(&model_file(&Spec::small_tme()).to_bytes()).unwrap();
+    let mut ys: [f64; 0] = [];
+    model
+        .predict_batch(&[], &mut ys, Parallelism::Sequential)
+        .unwrap();
+    model
+        .gate_batch(&[], &mut ys, Parallelism::Sequential)
+        .unwrap();
+}
