@@ -7,8 +7,16 @@ the Rust core (``tme._core``) loads for real-time prediction.
 
 from __future__ import annotations
 
+from typing import Any
+
 from . import io, tensor
-from .exceptions import CollapsedExpertWarning, ModelFormatError, TmeError
+from .exceptions import (
+    CollapsedExpertWarning,
+    InputError,
+    ModelFileNotFoundError,
+    ModelFormatError,
+    TmeError,
+)
 from .io import load, read_model, reference_forward, reference_predict
 from .logistic import TensorLogisticRegression
 from .mixture import TensorMixtureOfExperts
@@ -18,7 +26,10 @@ __version__ = io.package_version()
 
 __all__ = [
     "CollapsedExpertWarning",
+    "InputError",
+    "ModelFileNotFoundError",
     "ModelFormatError",
+    "Predictor",
     "TensorLogisticRegression",
     "TensorMixtureOfExperts",
     "TensorRidge",
@@ -31,3 +42,13 @@ __all__ = [
     "reference_predict",
     "tensor",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # The compiled module is only needed for prediction: importing tme for
+    # training must work without it.
+    if name == "Predictor":
+        from ._core import Predictor
+
+        return Predictor
+    raise AttributeError(f"module 'tme' has no attribute {name!r}")

@@ -198,6 +198,19 @@ class ModelFileMixin:
         tensors, meta = self._model_tensors()
         return model_bytes(tensors, meta)
 
+    def to_predictor(self) -> Any:
+        """The fitted model as a :class:`tme.Predictor` of the Rust core.
+
+        Goes through the bytes of the model file, without a temporary file.
+
+        Returns
+        -------
+        tme.Predictor
+        """
+        from ._core import Predictor
+
+        return Predictor.from_bytes(self.to_bytes())
+
     def save(self, path: PathLike) -> Path:
         """Write the fitted model to ``path`` (format v1, safetensors).
 
