@@ -33,10 +33,15 @@ __all__ = [
 
 FORMAT_VERSION = "1"
 KINDS = ("tme", "trr", "tlr")
-#: Largest header accepted, in bytes (the safetensors library caps at 100 MB too).
-MAX_HEADER_BYTES = 100_000_000
+# The caps of docs/format.md, the same in the Rust reader (tme_core::limits).
+#: Largest header accepted, in bytes.
+MAX_HEADER_BYTES = 16 * 2**20
 #: Largest folded model accepted: P * (K + K * D_out) float64 entries.
-MAX_DENSE_ENTRIES = 2**28
+MAX_DENSE_ENTRIES = 2**24
+#: Largest number of input modes, of experts or classes, of outputs, and rank.
+MAX_MODES, MAX_EXPERTS, MAX_OUTPUTS, MAX_RANK = 16, 256, 256, 256
+#: Covariance symmetry tolerance, relative to its largest absolute entry.
+SYMMETRY_RTOL = 1e-8
 
 PathLike = str | os.PathLike
 
@@ -342,6 +347,13 @@ def read_model(source: PathLike | bytes) -> ModelFile:
     shape = tuple(shape_raw)
     n_experts = _meta_int(meta, "n_experts", 1)
     n_outputs = _meta_int(meta, "n_outputs", 0)
+    for what, value, cap in (
+        ("input_shape", len(shape), MAX_MODES),
+        ("n_experts", n_experts, MAX_EXPERTS),
+        ("n_outputs", n_outputs, MAX_OUTPUTS),
+    ):
+        if value > cap:
+            raise _fail(f"metadata `{what}`: expected at most {cap}, found {value}")
     if kind == "trr" and n_experts != 1:
         raise _fail(f"metadata `n_experts`: expected 1 for trr, found {n_experts}")
     if kind == "tlr" and (n_outputs != 0 or n_experts < 2):
@@ -393,8 +405,12 @@ def read_model(source: PathLike | bytes) -> ModelFile:
             )
     for name, arr in tensors.items():
         if name.endswith("covariance"):
-            if not np.allclose(arr, arr.T, rtol=1e-10, atol=1e-12 * np.abs(arr).max()):
-                raise _fail(f"tensor `{name}`: expected a symmetric matrix")
+            asym = float(np.abs(arr - arr.T).max())
+            if asym > SYMMETRY_RTOL * float(np.abs(arr).max()):
+                raise _fail(
+                    f"tensor `{name}`: expected a symmetric matrix, found an "
+                    f"asymmetry of {asym:.3g}"
+                )
             try:
                 np.linalg.cholesky(arr)
             except np.linalg.LinAlgError:
@@ -415,6 +431,11 @@ def _expected_shapes(
 
     def rank_of(prefix: str) -> int:
         first = tensors.get(f"{prefix}.factor.0")
+        if first is not None and first.ndim == 3 and first.shape[1] > MAX_RANK:
+            raise _fail(
+                f"tensor `{prefix}.factor.0`: expected a rank of at most {MAX_RANK}, "
+                f"found {first.shape[1]}"
+            )
         if first is None or first.ndim != 3 or first.shape[1] < 1:
             found = None if first is None else list(first.shape)
             raise _fail(
