@@ -8,17 +8,14 @@ mixture of experts is trained on the responsibilities.
 from __future__ import annotations
 
 import warnings
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 from scipy.special import softmax
-from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.base import ClassifierMixin
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.utils import check_random_state
 from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import _check_sample_weight
 
 from . import _base, _cp
 from .io import ModelFileMixin
@@ -194,7 +191,7 @@ def start_factors(
     return factors, np.log(np.clip(prior, 1e-12, None))
 
 
-class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
+class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPModel):
     """Multiclass tensor logistic regression (softmax with a CP tensor per class).
 
     ``p(k | X) = softmax_k(b_k + <V_k, X>)`` with ``V_k`` of CP rank R, fitted by
@@ -258,22 +255,6 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
 
     _model_kind = "tlr"
 
-    def __init__(
-        self,
-        rank: int = 1,
-        alpha: float = 1e-2,
-        input_shape: tuple[int, ...] | None = None,
-        max_iter: int = 200,
-        tol: float = 1e-6,
-        random_state: Any = None,
-    ) -> None:
-        self.rank = rank
-        self.alpha = alpha
-        self.input_shape = input_shape
-        self.max_iter = max_iter
-        self.tol = tol
-        self.random_state = random_state
-
     @_base.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
@@ -291,10 +272,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
         -------
         self : TensorLogisticRegression
         """
-        rank = _base.check_int("rank", self.rank, 1)
-        alpha = _base.check_float("alpha", self.alpha, 0.0, strict=False)
-        max_iter = _base.check_int("max_iter", self.max_iter, 1)
-        tol = _base.check_float("tol", self.tol, 0.0, strict=True)
+        rank, alpha, max_iter, tol = self._checked_params(strict_tol=True)
         y_shape = np.asarray(y).shape if y is not None else ()
         soft = len(y_shape) == 2 and y_shape[1] >= 2
         if soft:
@@ -315,7 +293,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
             check_classification_targets(y2)
             self.classes_, labels = np.unique(y2, return_inverse=True)
             targets = np.eye(len(self.classes_))[labels]
-        sw = _check_sample_weight(sample_weight, X2, ensure_non_negative=True)
+        sw, mean, Xc, rng = self._centred(X2, sample_weight)
         present = np.flatnonzero(sw @ targets > 0)
         if len(self.classes_) < 2 or present.size < 2:
             raise ValueError(
@@ -323,12 +301,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, BaseEstimator):
                 f"weight; found {present.size} class"
                 f"{'' if present.size == 1 else 'es'}"
             )
-        mean = sw @ X2 / sw.sum()
-        Xc = X2 - mean
         shape = self.input_shape_
-        rng = np.random.default_rng(
-            check_random_state(self.random_state).randint(2**31 - 1)
-        )
         factors, bias = start_factors(Xc, targets, sw, shape, rank, rng)
         unfolded = _base.unfoldings(Xc, shape)
         if len(shape) > 1:

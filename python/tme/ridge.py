@@ -5,14 +5,11 @@ alternating least squares with an unpenalised intercept (docs/equations.md, TRR)
 from __future__ import annotations
 
 import warnings
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.base import RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.utils import check_random_state
-from sklearn.utils.validation import _check_sample_weight
 
 from . import _base, _cp
 from .io import ModelFileMixin
@@ -84,7 +81,7 @@ def fit_ridge_factors(
     return factors, bias, max_sweeps, False
 
 
-class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
+class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
     """Tensor ridge regression with CP (rank-R) weight tensors.
 
     For each output j, ``y_j = b_j + <W_j, X> + noise`` with
@@ -144,22 +141,6 @@ class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     _model_kind = "trr"
 
-    def __init__(
-        self,
-        rank: int = 1,
-        alpha: float = 1e-2,
-        input_shape: tuple[int, ...] | None = None,
-        max_iter: int = 200,
-        tol: float = 1e-6,
-        random_state: Any = None,
-    ) -> None:
-        self.rank = rank
-        self.alpha = alpha
-        self.input_shape = input_shape
-        self.max_iter = max_iter
-        self.tol = tol
-        self.random_state = random_state
-
     def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
         tags = super().__sklearn_tags__()
         tags.target_tags.multi_output = True
@@ -182,28 +163,18 @@ class TensorRidge(ModelFileMixin, RegressorMixin, BaseEstimator):
         -------
         self : TensorRidge
         """
-        rank = _base.check_int("rank", self.rank, 1)
-        alpha = _base.check_float("alpha", self.alpha, 0.0, strict=False)
-        max_iter = _base.check_int("max_iter", self.max_iter, 1)
-        tol = _base.check_float("tol", self.tol, 0.0, strict=False)
+        rank, alpha, max_iter, tol = self._checked_params(strict_tol=False)
         X2, y = _base.validate_X(
             self, X, fit=True, y=y, multi_output=True, y_numeric=True
         )
-        sw = _check_sample_weight(sample_weight, X2, ensure_non_negative=True)
         y2 = np.asarray(y, dtype=np.float64)
         self._y_ndim = y2.ndim
         targets = y2.reshape(y2.shape[0], -1).T.copy()  # (J, n)
-        if sw.sum() <= 0:
-            raise ValueError("sample_weight must have a positive sum; found all zeros")
-        mean = sw @ X2 / sw.sum()
-        Xc = X2 - mean
+        sw, mean, Xc, rng = self._centred(X2, sample_weight)
         shape = self.input_shape_
         unfolded = _base.unfoldings(Xc, shape)
         t_mean = targets @ sw / sw.sum()
         cross = ((targets - t_mean[:, None]) * sw) @ Xc
-        rng = np.random.default_rng(
-            check_random_state(self.random_state).randint(2**31 - 1)
-        )
         factors = _cp.init_factors(cross.reshape(-1, *shape), rank, rng)
         moments = None
         if _cp.use_moments(shape, rank, len(targets)):
