@@ -1,0 +1,244 @@
+//! Command-line arguments, parsed by hand: `--flag value` or `--flag=value`.
+
+use std::path::PathBuf;
+
+pub const USAGE: &str = "\
+usage: tme-bench (--model FILE | --synthetic I0xI1x... [--experts K] [--outputs D_OUT]
+                  [--rank R] [--gate-rank R_G]) [--calls N] [--seed S] [--json]
+
+  --model FILE        benchmark a model file (tme, trr or tlr, format v1)
+  --synthetic SHAPE   benchmark a random tme model on inputs of this shape, e.g. 8x40
+  --experts K         synthetic: number of experts (default 6)
+  --outputs D_OUT     synthetic: number of outputs (default 6)
+  --rank R            synthetic: CP rank of every expert (default 2)
+  --gate-rank R_G     synthetic: CP rank of the gate (default: the expert rank)
+  --calls N           timed calls per latency figure (default 200000)
+  --seed S            seed of the random model and samples (default 1)
+  --json              print the figures as one JSON document instead of text
+  --help              print this help";
+
+/// What to benchmark.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Source {
+    File(PathBuf),
+    Synthetic(SynthSpec),
+}
+
+/// A random tme model to generate.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SynthSpec {
+    pub shape: Vec<usize>,
+    pub experts: usize,
+    pub outputs: usize,
+    pub rank: usize,
+    pub gate_rank: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Args {
+    pub source: Source,
+    pub calls: usize,
+    pub seed: u64,
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Command {
+    Run(Args),
+    Help,
+}
+
+const DEFAULT_CALLS: usize = 200_000;
+
+fn parse_count(flag: &str, value: &str) -> Result<usize, String> {
+    match value.parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err(format!(
+            "{flag}: expected a positive integer, found `{value}`"
+        )),
+    }
+}
+
+fn parse_shape(value: &str) -> Result<Vec<usize>, String> {
+    let bad = || {
+        format!(
+            "--synthetic: expected a shape of positive integers joined by `x` such as 8x40, found `{value}`"
+        )
+    };
+    value
+        .split('x')
+        .map(|d| match d.parse::<usize>() {
+            Ok(n) if n >= 1 => Ok(n),
+            _ => Err(bad()),
+        })
+        .collect()
+}
+
+/// Parses the arguments after the program name.
+pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Command, String> {
+    let mut model: Option<PathBuf> = None;
+    let mut shape: Option<Vec<usize>> = None;
+    let mut experts = None;
+    let mut outputs = None;
+    let mut rank = None;
+    let mut gate_rank = None;
+    let mut calls = None;
+    let mut seed = None;
+    let mut json = false;
+
+    let mut it = args.into_iter();
+    while let Some(arg) = it.next() {
+        let (flag, inline) = match arg.split_once('=') {
+            Some((f, v)) if f.starts_with("--") => (f.to_string(), Some(v.to_string())),
+            _ => (arg.clone(), None),
+        };
+        match flag.as_str() {
+            "--help" | "-h" => return Ok(Command::Help),
+            "--json" => {
+                if inline.is_some() {
+                    return Err("--json takes no value".into());
+                }
+                json = true;
+                continue;
+            }
+            "--model" | "--synthetic" | "--experts" | "--outputs" | "--rank" | "--gate-rank"
+            | "--calls" | "--seed" => {}
+            other if other.starts_with('-') => {
+                return Err(format!("unknown option `{other}` (see --help)"))
+            }
+            other => return Err(format!("unexpected argument `{other}` (see --help)")),
+        }
+        let value = match inline {
+            Some(v) => v,
+            None => it
+                .next()
+                .ok_or_else(|| format!("{flag}: missing value (see --help)"))?,
+        };
+        let twice = || format!("{flag} given twice");
+        match flag.as_str() {
+            "--model" => {
+                if model.replace(PathBuf::from(&value)).is_some() {
+                    return Err(twice());
+                }
+            }
+            "--synthetic" => {
+                if shape.replace(parse_shape(&value)?).is_some() {
+                    return Err(twice());
+                }
+            }
+            "--seed" => {
+                let s = value
+                    .parse::<u64>()
+                    .map_err(|_| format!("--seed: expected an integer, found `{value}`"))?;
+                if seed.replace(s).is_some() {
+                    return Err(twice());
+                }
+            }
+            _ => {
+                let n = parse_count(&flag, &value)?;
+                let slot = match flag.as_str() {
+                    "--experts" => &mut experts,
+                    "--outputs" => &mut outputs,
+                    "--rank" => &mut rank,
+                    "--gate-rank" => &mut gate_rank,
+                    _ => &mut calls,
+                };
+                if slot.replace(n).is_some() {
+                    return Err(twice());
+                }
+            }
+        }
+    }
+
+    let source = match (model, shape) {
+        (Some(_), Some(_)) => return Err("give either --model or --synthetic, not both".into()),
+        (None, None) => return Err("give --model FILE or --synthetic SHAPE (see --help)".into()),
+        (Some(path), None) => {
+            let synth_only = [
+                ("--experts", experts),
+                ("--outputs", outputs),
+                ("--rank", rank),
+                ("--gate-rank", gate_rank),
+            ];
+            if let Some((flag, _)) = synth_only.iter().find(|(_, v)| v.is_some()) {
+                return Err(format!(
+                    "{flag} only applies to --synthetic (a model file has its own sizes)"
+                ));
+            }
+            Source::File(path)
+        }
+        (None, Some(shape)) => {
+            let rank = rank.unwrap_or(2);
+            Source::Synthetic(SynthSpec {
+                shape,
+                experts: experts.unwrap_or(6),
+                outputs: outputs.unwrap_or(6),
+                rank,
+                gate_rank: gate_rank.unwrap_or(rank),
+            })
+        }
+    };
+    Ok(Command::Run(Args {
+        source,
+        calls: calls.unwrap_or(DEFAULT_CALLS),
+        seed: seed.unwrap_or(1),
+        json,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(args: &[&str]) -> Result<Args, String> {
+        match parse(args.iter().map(|s| s.to_string()))? {
+            Command::Run(a) => Ok(a),
+            Command::Help => Err("help".into()),
+        }
+    }
+
+    #[test]
+    fn synthetic_with_defaults_and_overrides() {
+        let a = run(&["--synthetic", "8x40", "--experts=3", "--rank", "4"]).unwrap();
+        assert_eq!(
+            a.source,
+            Source::Synthetic(SynthSpec {
+                shape: vec![8, 40],
+                experts: 3,
+                outputs: 6,
+                rank: 4,
+                gate_rank: 4,
+            })
+        );
+        assert_eq!((a.calls, a.seed, a.json), (200_000, 1, false));
+    }
+
+    #[test]
+    fn model_file() {
+        let a = run(&["--model", "m.tme", "--calls", "1000", "--json", "--seed", "9"]).unwrap();
+        assert_eq!(a.source, Source::File("m.tme".into()));
+        assert_eq!((a.calls, a.seed, a.json), (1000, 9, true));
+    }
+
+    #[test]
+    fn errors_are_messages() {
+        for bad in [
+            &[][..],
+            &["--model", "a", "--synthetic", "2x2"],
+            &["--model", "a", "--rank", "2"],
+            &["--synthetic", "8x0"],
+            &["--synthetic", "8x"],
+            &["--synthetic", "2", "--calls", "0"],
+            &["--synthetic", "2", "--calls", "-3"],
+            &["--synthetic"],
+            &["--synthetic", "2", "--frobnicate"],
+            &["--synthetic", "2", "extra"],
+            &["--synthetic", "2", "--seed", "x"],
+            &["--synthetic", "2", "--rank", "1", "--rank", "2"],
+            &["--synthetic", "2", "--json=yes"],
+        ] {
+            assert!(run(bad).is_err(), "{bad:?}");
+        }
+        assert_eq!(parse(["--help".to_string()]), Ok(Command::Help));
+    }
+}
