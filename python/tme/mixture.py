@@ -105,6 +105,16 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     init_used_ : str
         The start that produced the kept fit.
 
+    Notes
+    -----
+    EM ascends the penalised log-likelihood of docs/equations.md, eq. (D); every
+    block of the M-step is exact or monotone, so ``log_likelihood_`` never
+    decreases. An expert whose responsibilities collapse (less than one sample's
+    worth) is kept, with a :class:`tme.CollapsedExpertWarning`: its weights
+    shrink under the penalty and its covariance widens, and no value becomes NaN.
+    The expert blocks use an N-free form built from responsibility-weighted
+    moments when the input is small (P <= 1024), and the direct form otherwise.
+
     Examples
     --------
     >>> import numpy as np
