@@ -7,7 +7,7 @@ the Rust core (``tme._core``) loads for real-time prediction.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import io, tensor
 from .exceptions import (
@@ -16,11 +16,15 @@ from .exceptions import (
     ModelFileNotFoundError,
     ModelFormatError,
     TmeError,
+    UnsupportedOperationError,
 )
 from .io import load, read_model, reference_forward, reference_predict
 from .logistic import TensorLogisticRegression
 from .mixture import TensorMixtureOfExperts
 from .ridge import TensorRidge
+
+if TYPE_CHECKING:
+    from ._core import Predictor
 
 __version__ = io.package_version()
 
@@ -34,6 +38,7 @@ __all__ = [
     "TensorMixtureOfExperts",
     "TensorRidge",
     "TmeError",
+    "UnsupportedOperationError",
     "__version__",
     "io",
     "load",

@@ -12,6 +12,7 @@ __all__ = [
     "ModelFileNotFoundError",
     "ModelFormatError",
     "TmeError",
+    "UnsupportedOperationError",
 ]
 
 
@@ -35,6 +36,11 @@ class InputError(TmeError, ValueError):
     """A sample or output buffer handed to a predictor has the wrong shape, dtype
     or layout, or holds a NaN or an infinite value; the message says what was
     expected and what was found."""
+
+
+class UnsupportedOperationError(TmeError, TypeError):
+    """The model's kind does not offer this operation, e.g. the predictive
+    covariance of a tlr model, or class probabilities of a regression model."""
 
 
 class CollapsedExpertWarning(UserWarning):

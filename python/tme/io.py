@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from functools import reduce
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +21,9 @@ from safetensors.numpy import load as _st_load
 from safetensors.numpy import save as _st_save
 
 from .exceptions import ModelFormatError
+
+if TYPE_CHECKING:
+    from ._core import Predictor
 
 __all__ = [
     "FORMAT_VERSION",
@@ -203,7 +206,7 @@ class ModelFileMixin:
         tensors, meta = self._model_tensors()
         return model_bytes(tensors, meta)
 
-    def to_predictor(self) -> Any:
+    def to_predictor(self) -> Predictor:
         """The fitted model as a :class:`tme.Predictor` of the Rust core.
 
         Goes through the bytes of the model file, without a temporary file.

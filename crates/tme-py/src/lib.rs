@@ -1,6 +1,19 @@
-//! The Python module `tme._core`: thin bindings over tme-core, no math here.
+//! The Python module `tme._core`: thin bindings over tme-core (no math here), exposed
+//! to users as `tme.Predictor`. Errors map to `tme.exceptions`; see `errors`.
+//!
+//! - `errors`: the one conversion from core errors to Python exceptions;
+//! - `arrays`: NumPy input (borrowed or converted once) and output (`out=` buffers);
+//! - `gil`: the one helper that releases the GIL around long calls;
+//! - `predictor`: the `Predictor` class.
+
+#![deny(unsafe_op_in_unsafe_fn)]
 
 use pyo3::prelude::*;
+
+mod arrays;
+mod errors;
+mod gil;
+mod predictor;
 
 /// Version of the compiled core (equals the Python package version).
 #[pyfunction]
@@ -12,5 +25,6 @@ fn version() -> &'static str {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add("__version__", tme_core::version())?;
+    m.add_class::<predictor::Predictor>()?;
     Ok(())
 }
