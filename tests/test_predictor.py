@@ -456,7 +456,11 @@ def test_corrupt_bytes_raise_model_format_error(tmp_path):
 
 def test_operations_the_model_kind_lacks():
     tlr = fitted("tlr", 2)[0].to_predictor()
-    with pytest.raises(TmeError, match="predict_covariance is not available for a tlr"):
+    assert issubclass(tme.UnsupportedOperationError, TypeError)
+    with pytest.raises(
+        tme.UnsupportedOperationError,
+        match="predict_covariance is not available for a tlr",
+    ):
         tlr.predict_covariance(fitted("tlr", 2)[1])
     trr = fitted("trr", 2)[0].to_predictor()
     assert not trr.has_predictive_covariance

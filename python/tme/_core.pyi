@@ -56,8 +56,9 @@ class Predictor:
     and what was found, and where the bad value is);
     :class:`tme.ModelFormatError` (a ``ValueError``) for a malformed model file;
     :class:`tme.ModelFileNotFoundError` (a ``FileNotFoundError``) for a missing
-    path, ``OSError`` for other I/O failures; :class:`tme.TmeError` (not a
-    ``ValueError``: the arguments are fine, the model kind is wrong) for an
+    path, ``OSError`` for other I/O failures;
+    :class:`tme.UnsupportedOperationError` (a ``TmeError`` and a ``TypeError``,
+    not a ``ValueError``: the arguments are fine, the model kind is wrong) for an
     operation the model kind does not have (:meth:`predict_proba` of a
     regression, :meth:`predict_covariance` of a classifier).
 
@@ -253,7 +254,7 @@ class Predictor:
 
         Raises
         ------
-        tme.TmeError
+        tme.UnsupportedOperationError
             For a tlr model, or a trr model without covariance.
 
         Examples
@@ -282,7 +283,7 @@ class Predictor:
 
         Raises
         ------
-        tme.TmeError
+        tme.UnsupportedOperationError
             For a tme or trr model (use :meth:`predict` or
             :meth:`gate_probabilities`).
 
