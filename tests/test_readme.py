@@ -17,3 +17,6 @@ def test_readme_example_runs(tmp_path, monkeypatch):
     assert (tmp_path / "model.tme").exists()
     np.testing.assert_array_equal(scope["same"], scope["model"].predict(scope["X"]))
     assert scope["model"].score(scope["X"], scope["y"]) > 0.9
+    np.testing.assert_allclose(
+        scope["out"], scope["model"].predict(scope["X"][:1]), rtol=1e-12
+    )
