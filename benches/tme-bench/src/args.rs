@@ -215,7 +215,10 @@ mod tests {
 
     #[test]
     fn model_file() {
-        let a = run(&["--model", "m.tme", "--calls", "1000", "--json", "--seed", "9"]).unwrap();
+        let a = run(&[
+            "--model", "m.tme", "--calls", "1000", "--json", "--seed", "9",
+        ])
+        .unwrap();
         assert_eq!(a.source, Source::File("m.tme".into()));
         assert_eq!((a.calls, a.seed, a.json), (1000, 9, true));
     }

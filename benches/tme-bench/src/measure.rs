@@ -9,8 +9,13 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::synth::Rng;
 
-/// Calls made before timing starts.
+/// Calls made before timing starts (or `calls`, if fewer).
 pub const WARMUP_CALLS: usize = 10_000;
+
+/// The warm-up calls made before `calls` timed ones.
+pub fn warmup_calls(calls: usize) -> usize {
+    WARMUP_CALLS.min(calls)
+}
 
 /// The sorted per-call times of one latency run, in ns.
 pub struct Latency {
@@ -42,7 +47,7 @@ impl Latency {
     }
 }
 
-/// Times `calls` calls of `f` (after [`WARMUP_CALLS`] untimed ones), one `Instant::now()`
+/// Times `calls` calls of `f` (after [`warmup_calls`] untimed ones), one `Instant::now()`
 /// pair around each. Call `i` gets sample `i mod n` of `samples` (rows of `row_len`),
 /// chosen before the clock starts. `calls` must be at least 1.
 pub fn latency<T, E>(
@@ -54,7 +59,7 @@ pub fn latency<T, E>(
     let n = (samples.len() / row_len.max(1)).max(1);
     let row = |j: usize| &samples[j * row_len..(j + 1) * row_len];
     let mut j = 0;
-    for _ in 0..WARMUP_CALLS {
+    for _ in 0..warmup_calls(calls) {
         f(black_box(row(j)))?;
         j = if j + 1 == n { 0 } else { j + 1 };
     }
@@ -199,8 +204,8 @@ mod tests {
             Ok(())
         });
         assert_eq!(l.map(|l| l.calls()).ok(), Some(7));
-        let timed = &seen[WARMUP_CALLS..];
-        // WARMUP_CALLS = 10,000 = 1 mod 3: the timed calls start on the second sample.
-        assert_eq!(timed, &[2, 3, 1, 2, 3, 1, 2]);
+        // 7 warm-up calls (as many as timed ones), then 7 timed, starting on sample 7 mod 3.
+        assert_eq!(seen, &[1, 2, 3, 1, 2, 3, 1, 2, 3, 1, 2, 3, 1, 2]);
+        assert_eq!(warmup_calls(200_000), WARMUP_CALLS);
     }
 }
