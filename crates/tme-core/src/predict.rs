@@ -438,9 +438,11 @@ impl Model {
     /// C order), `ys` receives n x [`prediction_len`](Model::prediction_len) values.
     ///
     /// The column values of a chunk of rows come from one GEMM (faer), then each row gets
-    /// its softmax and mixing. The whole of `xs` is checked finite first, so on a
-    /// [`Error::NonFinite`] (reported with the flat index into `xs`) nothing is written;
-    /// on an [`Error::Overflow`] the rows before the failing one have been written.
+    /// its softmax and mixing. As in the per-sample path, a NaN or infinite input shows
+    /// in every column value of its row (every input feeds every column), so `xs` is
+    /// read once, by the GEMM, with no separate scan. On an error ([`Error::NonFinite`],
+    /// reported with the flat index into `xs`, or [`Error::Overflow`]) the rows before
+    /// the failing one hold their results and the rows from it on are left untouched.
     pub fn predict_batch(&self, xs: &[f64], ys: &mut [f64], par: Parallelism) -> Result<(), Error> {
         self.batch(xs, ys, "ys", par, BatchOutput::Prediction)
     }
@@ -500,7 +502,15 @@ impl Model {
                 })
             }
         }
-        if !xs.chunks(4096).all(all_finite) {
+        if n == 0 {
+            return Ok(());
+        }
+        let operation = match what {
+            BatchOutput::Prediction => "predict_batch",
+            BatchOutput::Gate => "gate_batch",
+        };
+        if what == BatchOutput::Gate && self.kind() == ModelKind::Trr {
+            // no product to carry a bad input into: scan for it
             if let Some((index, value)) = first_non_finite(xs) {
                 return Err(Error::NonFinite {
                     argument: "xs",
@@ -508,23 +518,26 @@ impl Model {
                     value,
                 });
             }
-        }
-        if n == 0 {
-            return Ok(());
-        }
-        if what == BatchOutput::Gate && self.kind() == ModelKind::Trr {
             out.fill(1.0);
             return Ok(());
         }
+        // A row whose column values are not finite: a bad input, else an overflow.
+        let row_error = |row: usize| -> Error {
+            let x_row = &xs[row * p..(row + 1) * p];
+            match first_non_finite(x_row) {
+                Some((i, value)) => Error::NonFinite {
+                    argument: "xs",
+                    index: row * p + i,
+                    value,
+                },
+                None => Error::Overflow { operation },
+            }
+        };
 
         let dense = &self.dense;
         let cols = match what {
             BatchOutput::Prediction => dense.n_columns,
             BatchOutput::Gate => self.n_experts(),
-        };
-        let operation = match what {
-            BatchOutput::Prediction => "predict_batch",
-            BatchOutput::Gate => "gate_batch",
         };
         let w =
             MatRef::from_row_major_slice_with_stride(dense.w64.as_slice(), p, cols, dense.stride64);
@@ -532,22 +545,27 @@ impl Model {
         let mut z = vec![0.0; chunk * cols];
         let mut g = vec![0.0; self.n_experts()];
         let mut y = vec![0.0; self.prediction_len()];
-        for (x_rows, out_rows) in xs.chunks(chunk * p).zip(out.chunks_mut(chunk * row_len)) {
+        for (c, (x_rows, out_rows)) in xs
+            .chunks(chunk * p)
+            .zip(out.chunks_mut(chunk * row_len))
+            .enumerate()
+        {
             let m = x_rows.len() / p;
             let z = &mut z[..m * cols];
             let lhs = MatRef::from_row_major_slice(x_rows, m, p);
             let dst = MatMut::from_row_major_slice_mut(z, m, cols);
             matmul(dst, Accum::Replace, lhs, w, 1.0, par.to_faer());
             clear_upper_vector_state();
-            for (z_row, o) in z
+            for (r, (z_row, o)) in z
                 .chunks_exact_mut(cols)
                 .zip(out_rows.chunks_exact_mut(row_len))
+                .enumerate()
             {
                 for (zc, &bc) in z_row.iter_mut().zip(&dense.bias64) {
                     *zc += bc;
                 }
                 if !all_finite(z_row) {
-                    return Err(Error::Overflow { operation });
+                    return Err(row_error(c * chunk + r));
                 }
                 match what {
                     BatchOutput::Gate => softmax(z_row, o),

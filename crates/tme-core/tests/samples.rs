@@ -269,9 +269,19 @@ fn batch_argument_errors() {
         } => assert_eq!((argument, index), ("xs", 13)),
         other => panic!("{other:?}"),
     }
+    // rows 0 and 1 are fine and hold their predictions; row 2 (the NaN) is untouched
+    let mut expected = vec![0.0; 4];
+    model
+        .predict_batch(&xs[..12], &mut expected, Parallelism::Sequential)
+        .unwrap();
+    assert_eq!(
+        &ys[..4],
+        &expected[..],
+        "rows before the bad one are written"
+    );
     assert!(
-        ys.iter().all(|&v| v == SENTINEL),
-        "nothing written on NonFinite"
+        ys[4..].iter().all(|&v| v == SENTINEL),
+        "the bad row and those after it are untouched"
     );
     assert!(matches!(
         model.predict_proba_batch(&xs, &mut ys, Parallelism::Sequential),
@@ -406,5 +416,38 @@ fn kernels_can_be_chosen() {
     assert_eq!(p.kernel(), tme_core::Kernel::Portable);
     if !tme_core::Kernel::Avx2Fma.is_available() {
         assert!(p.with_kernel(tme_core::Kernel::Avx2Fma).is_err());
+    }
+}
+
+#[test]
+fn batch_reports_the_first_bad_input_wherever_it_is() {
+    let model = small();
+    let p = model.n_inputs();
+    let len = model.prediction_len();
+    let n = 5;
+    let xs: Vec<f64> = (0..n * p).map(|i| (i as f64 * 0.37).sin()).collect();
+    let mut clean = vec![0.0; n * len];
+    model
+        .predict_batch(&xs, &mut clean, Parallelism::Sequential)
+        .unwrap();
+    for bad_at in 0..n * p {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut x = xs.clone();
+            x[bad_at] = bad;
+            // a second bad value later in the same row must not hide the first
+            if bad_at % p + 1 < p {
+                x[bad_at + 1] = f64::NAN;
+            }
+            let mut ys = vec![SENTINEL; n * len];
+            match model.predict_batch(&x, &mut ys, Parallelism::Sequential) {
+                Err(Error::NonFinite {
+                    argument, index, ..
+                }) => assert_eq!((argument, index), ("xs", bad_at)),
+                other => panic!("bad value at {bad_at}: {other:?}"),
+            }
+            let row = bad_at / p;
+            assert_eq!(&ys[..row * len], &clean[..row * len]);
+            assert!(ys[row * len..].iter().all(|&v| v == SENTINEL));
+        }
     }
 }
