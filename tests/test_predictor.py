@@ -352,6 +352,35 @@ def test_predict_one_writes_in_place_and_returns_out(tme2):
     np.testing.assert_array_equal(fresh, buf)
 
 
+def test_predict_one_with_out_allocates_nothing(tme2):
+    """The control-loop path: no Python or NumPy allocation per call with out=."""
+    import itertools
+    import tracemalloc
+
+    predictor, X = tme2
+    x = np.ascontiguousarray(X[0])
+    buf = np.zeros(3)
+
+    def peak_excess(out: np.ndarray | None) -> int:
+        for _ in range(100):  # warm up caches and free lists
+            predictor.predict_one(x, out=out)
+        tracemalloc.start()
+        try:
+            tracemalloc.reset_peak()
+            start, _ = tracemalloc.get_traced_memory()
+            calls = itertools.repeat(None, 5_000)  # no int objects per iteration
+            for _ in calls:
+                predictor.predict_one(x, out=out)
+            return tracemalloc.get_traced_memory()[1] - start
+        finally:
+            tracemalloc.stop()
+
+    # the only block that may appear is the 48-byte iterator of the loop itself;
+    # a call that allocated its result would keep one array (>= 100 bytes) alive
+    assert peak_excess(buf) <= 64
+    assert peak_excess(None) >= 100  # the measurement does see an allocation
+
+
 @pytest.mark.parametrize(
     ("make_out", "found"),
     [
