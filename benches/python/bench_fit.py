@@ -311,6 +311,19 @@ def run_tactile(n: int, repeat: int, profile: list) -> list[Result]:
     return results
 
 
+def shapes_tme(**overrides: Any) -> Any:
+    """The TME of the shape problem: 2 experts, ranks 2/2, lambda = 0.1."""
+    params = dict(
+        n_experts=2,
+        gate_rank=2,
+        expert_rank=2,
+        gate_alpha=0.1,
+        expert_alpha=0.1,
+        random_state=0,
+    )
+    return tme.TensorMixtureOfExperts(**{**params, **overrides})
+
+
 def run_shapes(
     size: int, n_per_expert: int, repeat: int, profile: list
 ) -> list[Result]:
@@ -343,19 +356,10 @@ def run_shapes(
     res.warnings = caught
     results.append(res)
 
-    def make() -> Any:
-        return tme.TensorMixtureOfExperts(
-            n_experts=2,
-            gate_rank=2,
-            expert_rank=2,
-            gate_alpha=0.1,
-            expert_alpha=0.1,
-            random_state=0,
-        )
-
     def fit(m: Any) -> Any:
         return m.fit(X, y, init_labels=labels)
 
+    make = shapes_tme
     model, times, caught = time_fit(make, fit, repeat)
     res = Result(problem, "TME K=2, ranks 2/2, lambda 0.1, init labels", times)
     _tme_summary(res, model)

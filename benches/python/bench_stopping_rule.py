@@ -30,7 +30,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "python"))
 
 import bench_fit  # noqa: E402
-import tme  # noqa: E402
 from tme.datasets.shapes import make_tme_data, shape_image  # noqa: E402
 
 
@@ -43,15 +42,7 @@ def main() -> None:
     print("| " + " | ".join(columns) + " |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for max_iter in (1, 3, 5, 10, 20, 40, 100):
-        model = tme.TensorMixtureOfExperts(
-            n_experts=2,
-            gate_rank=2,
-            expert_rank=2,
-            gate_alpha=0.1,
-            expert_alpha=0.1,
-            random_state=0,
-            max_iter=max_iter,
-        )
+        model = bench_fit.shapes_tme(max_iter=max_iter)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the short runs stop on max_iter
             start = time.perf_counter()
