@@ -17,6 +17,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+import safetensors.numpy
 import tme
 from safetensors.numpy import save as st_save
 from sklearn.base import clone
@@ -1039,3 +1040,59 @@ def test_loaded_classifier_keeps_label_values(tmp_path, classes):
     assert np.array_equal(loaded.classes_, est.classes_)
     assert np.array_equal(loaded.predict(X), est.predict(X))
     assert loaded.predict(X).dtype.kind == est.predict(X).dtype.kind
+
+
+def _rewrite_metadata(data: bytes, **changes: str) -> bytes:
+    model = tme.read_model(data)
+    meta = dict(model.metadata)
+    meta.update(changes)
+    return safetensors.numpy.save(model.tensors, metadata=meta)
+
+
+@pytest.mark.parametrize(
+    ("kind", "key", "value", "match"),
+    [
+        ("tme", "params", "[1, 2]", "metadata `params`: expected a JSON dict"),
+        ("tme", "fit_info", "[1]", "metadata `fit_info`: expected a JSON dict"),
+        ("tme", "fit_info", "{", "metadata `fit_info`"),
+        ("tlr", "classes", "[5]", "metadata `classes`: expected a list of 2"),
+        ("tlr", "classes", '{"a": 1}', "metadata `classes`: expected a JSON list"),
+        ("trr", "n_iter", "abc", "metadata `n_iter`: expected a decimal integer"),
+        ("trr", "target_ndim", "7", "metadata `target_ndim`"),
+        ("trr", "n_outputs", "+1", "metadata `n_outputs`: expected a decimal"),
+        ("trr", "n_outputs", " 1", "metadata `n_outputs`: expected a decimal"),
+        ("trr", "n_outputs", "01", "metadata `n_outputs`: expected a decimal"),
+    ],
+)
+def test_malformed_optional_metadata_is_a_format_error(
+    tmp_path, kind, key, value, match
+):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(60, 2, 3))
+    y = X[:, 0, 0] + 0.1 * rng.normal(size=60)
+    est = {
+        "tme": tme.TensorMixtureOfExperts(n_experts=2, random_state=0),
+        "trr": tme.TensorRidge(random_state=0),
+        "tlr": tme.TensorLogisticRegression(random_state=0),
+    }[kind]
+    est.fit(X, (y > 0).astype(int) if kind == "tlr" else y)
+    path = tmp_path / "m.tme"
+    path.write_bytes(_rewrite_metadata(est.to_bytes(), **{key: value}))
+    with pytest.raises(tme.ModelFormatError, match=match):
+        tme.load(path)
+
+
+def test_reader_uses_the_symmetric_part_of_a_covariance():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(80, 2, 3))
+    Y = np.stack([X[:, 0, 0], X[:, 1, 2]], axis=1) + 0.1 * rng.normal(size=(80, 2))
+    est = tme.TensorMixtureOfExperts(n_experts=2, random_state=0).fit(X, Y)
+    model = tme.read_model(est.to_bytes())
+    cov = model.tensors["expert.0.covariance"].copy()
+    cov[0, 1] += 1e-9 * np.abs(cov).max()  # within the symmetry tolerance
+    tensors = dict(model.tensors)
+    tensors["expert.0.covariance"] = cov
+    read = tme.read_model(safetensors.numpy.save(tensors, metadata=model.metadata))
+    stored = read.tensors["expert.0.covariance"]
+    np.testing.assert_array_equal(stored, stored.T)
+    np.testing.assert_allclose(stored, 0.5 * (cov + cov.T), rtol=0, atol=0)

@@ -255,3 +255,95 @@ def test_moment_and_direct_paths_agree(rng, monkeypatch, shape):
     np.testing.assert_allclose(
         fits[True, "trr"].coef_, fits[False, "trr"].coef_, rtol=1e-7, atol=1e-9
     )
+
+
+def test_log_likelihood_checks_y_and_survives_a_saturated_gate(rng):
+    X, Y, side, _ = two_expert_data(rng, n=120, shape=(4, 5), outputs=2)
+    model = tme.TensorMixtureOfExperts(n_experts=2, random_state=0)
+    model.fit(X, Y, init_labels=side)
+    with pytest.raises(ValueError, match=r"y must have shape \(120, 2\)"):
+        model.log_likelihood(X, Y.reshape(-1))
+    with pytest.raises(ValueError, match="NaN"):
+        model.log_likelihood(
+            X, np.where(np.arange(240).reshape(120, 2) == 7, np.nan, Y)
+        )
+    with pytest.raises(ValueError, match=r"y must have shape"):
+        model.bic(X, Y[:10])
+    # a gate pushed far into saturation: the log-probabilities stay exact
+    model.gate_bias_ = model.gate_bias_ + np.array([0.0, 2000.0])
+    model._set_fitted(
+        model.gate_factors_,
+        model.gate_bias_,
+        model.expert_factors_,
+        model.expert_bias_,
+        model.covariances_,
+        model.input_mean_,
+        model.n_iter_,
+    )
+    mu = model.predict_experts(X)
+    comp = [
+        -0.5 * np.einsum("nj,jk,nk->n", Y - mu[:, k], np.linalg.inv(c), Y - mu[:, k])
+        - 0.5 * np.log(np.linalg.det(2 * np.pi * c))
+        for k, c in enumerate(model.covariances_)
+    ]
+    logits = X.reshape(120, -1) @ model._gate_weights.T
+    logits += model.gate_bias_ - model._gate_weights @ model.input_mean_.reshape(-1)
+    log_gate = logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
+    expected = np.sum(np.logaddexp(log_gate[:, 0] + comp[0], log_gate[:, 1] + comp[1]))
+    assert model.log_likelihood(X, Y) == pytest.approx(expected, rel=1e-9)
+
+
+def test_failed_fit_leaves_the_estimator_as_it_was(rng):
+    X, y, side, _ = two_expert_data(rng, n=100, shape=(3, 4))
+    model = tme.TensorMixtureOfExperts(n_experts=2, random_state=0)
+    with pytest.raises(ValueError, match="init_labels"):
+        model.fit(X, y, init_labels=np.full(100, 5))
+    assert not hasattr(model, "input_shape_") and not hasattr(model, "n_features_in_")
+    model.fit(X, y, init_labels=side)
+    before = model.predict(X)
+    with pytest.raises(ValueError, match="init_labels"):
+        model.fit(X.reshape(100, 12)[:, :6], y, init_labels=np.full(100, 5))
+    assert model.input_shape_ == (3, 4)
+    np.testing.assert_array_equal(model.predict(X), before)
+
+
+@pytest.mark.parametrize("shape", [(2, 5), (1, 6), (5, 2)])
+def test_rank_above_a_mode_size(rng, shape):
+    """Ranks beyond min(I_d) are allowed (the SVD balancing pads with zeros)."""
+    n = 80
+    X = rng.normal(size=(n, *shape))
+    y = X.reshape(n, -1) @ rng.normal(size=int(np.prod(shape)))
+    for est in (
+        tme.TensorRidge(rank=3, random_state=0),
+        tme.TensorLogisticRegression(rank=3, random_state=0),
+        tme.TensorMixtureOfExperts(
+            n_experts=2, expert_rank=3, gate_rank=3, random_state=0
+        ),
+    ):
+        target = (
+            (y > 0).astype(int) if isinstance(est, tme.TensorLogisticRegression) else y
+        )
+        with warnings.catch_warnings():
+            # one regime only: the second expert may die; this is about shapes
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            warnings.simplefilter("ignore", tme.CollapsedExpertWarning)
+            est.fit(X, target)
+        assert np.all(np.isfinite(est.predict(X)))
+    assert tme.TensorRidge(rank=3, random_state=0).fit(X, y).score(X, y) > 0.99
+
+
+def test_nested_lists_are_tensor_input(rng):
+    X = rng.normal(size=(30, 2, 3))
+    y = X[:, 0, 1] - X[:, 1, 2]
+    a = tme.TensorRidge(random_state=0).fit(X, y)
+    b = tme.TensorRidge(random_state=0).fit(X.tolist(), y.tolist())
+    assert b.input_shape_ == (2, 3)
+    np.testing.assert_allclose(b.predict(X.tolist()), a.predict(X), rtol=1e-12)
+
+
+def test_overflowing_inputs_say_so(rng):
+    X = rng.normal(size=(30, 2, 3)) * 1e160
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # NumPy's own overflow note
+        with pytest.raises(ValueError, match="too large"):
+            tme.TensorRidge().fit(X, rng.normal(size=30) * 1e160)

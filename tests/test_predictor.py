@@ -604,3 +604,16 @@ def test_stub_is_shipped_and_its_examples_run():
     result = runner.summarize(verbose=False)
     assert result.attempted >= 40
     assert result.failed == 0
+
+
+def test_unaligned_input_is_copied_not_refused(tme2):
+    predictor, X = tme2
+    flat = np.ascontiguousarray(X.reshape(len(X), -1))
+    raw = np.zeros(flat.nbytes + 1, dtype=np.uint8)[1:]
+    unaligned = raw.view(np.float64).reshape(flat.shape)
+    unaligned[...] = flat
+    assert not unaligned.flags.aligned
+    np.testing.assert_array_equal(predictor.predict(unaligned), predictor.predict(flat))
+    np.testing.assert_array_equal(
+        predictor.gate_probabilities(unaligned), predictor.gate_probabilities(flat)
+    )

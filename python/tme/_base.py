@@ -26,16 +26,24 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def single_blas_thread(fit: F) -> F:
-    """Run ``fit`` with one BLAS thread.
+    """Run ``fit`` with one BLAS thread, restoring the estimator if it fails.
 
     The fits are many small dense products (a few hundred rows and columns);
     on a 2-core machine BLAS threads made them 5-10x slower (docs/benchmarks.md).
     """
 
     @functools.wraps(fit)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        with threadpool_limits(limits=1, user_api="blas"):
-            return fit(*args, **kwargs)
+    def wrapper(self: Any, *args: Any, **kwargs: Any) -> Any:
+        # A fit that fails leaves the estimator as it was (fitted or not), never
+        # half-fitted with some new attributes beside the old ones.
+        state = dict(self.__dict__)
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                return fit(self, *args, **kwargs)
+        except BaseException:
+            self.__dict__.clear()
+            self.__dict__.update(state)
+            raise
 
     return wrapper  # type: ignore[return-value]
 
@@ -102,6 +110,8 @@ def validate_X(
     When fitting, sets ``est.input_shape_``. Returns ``(X2d, y)``.
     """
     tensor_shape: tuple[int, ...] | None = None
+    if isinstance(X, list | tuple):
+        X = np.asarray(X)  # nested lists of samples: array_like tensors
     if isinstance(X, np.ndarray) and X.ndim >= 3:
         tensor_shape = tuple(X.shape[1:])
         X = X.reshape(X.shape[0], -1)

@@ -42,7 +42,7 @@ class Predictor:
     ``input_shape`` is always one sample). A float64, C-contiguous ndarray is
     read in place; anything else (float32, integers, lists, Fortran order,
     strided views) is converted once with
-    ``numpy.ascontiguousarray(X, dtype=numpy.float64)``. Complex, boolean,
+    ``numpy.require(X, numpy.float64, "CA")`` (C order, aligned). Complex, boolean,
     object and string dtypes raise :class:`tme.InputError`.
 
     Thread safety: a Predictor is immutable apart from a small workspace behind

@@ -215,6 +215,11 @@ def init_factors(cross: Array, rank: int, rng: np.random.Generator) -> list[Arra
 
     Returns one (G, rank, I_d) array per mode.
     """
+    if not np.all(np.isfinite(cross)):
+        raise ValueError(
+            "the inputs are too large: the weighted cross-moments of X and the "
+            "targets overflowed float64; rescale X, y or sample_weight"
+        )
     g = cross.shape[0]
     shape = cross.shape[1:]
     out = []
@@ -259,7 +264,7 @@ def _balance_matrix(factors: list[Array]) -> list[Array]:
     b = np.swapaxes(factors[1], 1, 2)
     qa, ra = np.linalg.qr(a)
     qb, rb = np.linalg.qr(b)
-    u, s, vt = np.linalg.svd(np.matmul(ra, np.swapaxes(rb, 1, 2)))
+    u, s, vt = np.linalg.svd(np.matmul(ra, np.swapaxes(rb, 1, 2)), full_matrices=False)
     root = np.sqrt(s)[:, None, :]
     new_a = np.matmul(qa, u) * root
     new_b = np.matmul(qb, np.swapaxes(vt, 1, 2)) * root

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import struct
 import tempfile
 from dataclasses import dataclass, field
@@ -272,12 +273,10 @@ def _meta_int(meta: dict[str, str], key: str, minimum: int) -> int:
     raw = meta.get(key)
     if raw is None:
         raise _fail(f"metadata `{key}`: expected a decimal integer, found nothing")
-    try:
-        value = int(raw)
-    except ValueError:
-        raise _fail(
-            f"metadata `{key}`: expected a decimal integer, found {raw!r}"
-        ) from None
+    # ASCII digits without sign, spaces or leading zeros, as the Rust reader insists
+    if re.fullmatch(r"0|[1-9][0-9]*", raw) is None:
+        raise _fail(f"metadata `{key}`: expected a decimal integer, found {raw!r}")
+    value = int(raw)
     if value < minimum:
         raise _fail(
             f"metadata `{key}`: expected an integer >= {minimum}, found {value}"
@@ -414,6 +413,7 @@ def read_model(source: PathLike | bytes) -> ModelFile:
                     f"tensor `{name}`: expected a symmetric matrix, found an "
                     f"asymmetry of {asym:.3g}"
                 )
+            tensors[name] = arr = 0.5 * (arr + arr.T)  # what the Rust reader uses
             try:
                 np.linalg.cholesky(arr)
             except np.linalg.LinAlgError:
@@ -500,41 +500,59 @@ def from_model_file(m: ModelFile) -> Any:
         "tlr": TensorLogisticRegression,
         "tme": TensorMixtureOfExperts,
     }[m.kind]
+    params = _meta_json(m, "params", dict, {})
     try:
-        params = json.loads(m.metadata.get("params", "{}"))
         est = cls(**{k: v for k, v in params.items() if k in cls().get_params()})
-    except (json.JSONDecodeError, TypeError) as exc:
+        # JSON has no tuples: give sequence parameters back their tuple form.
+        est.set_params(
+            **{
+                k: tuple(v)
+                for k, v in est.get_params(deep=False).items()
+                if isinstance(v, list)
+            }
+        )
+    except (TypeError, ValueError) as exc:
         raise _fail(
-            f"metadata `params`: expected the estimator's parameters ({exc})"
+            f"metadata `params`: not the estimator's parameters ({exc})"
         ) from None
-    # JSON has no tuples: give sequence parameters back their tuple form.
-    est.set_params(
-        **{
-            k: tuple(v)
-            for k, v in est.get_params(deep=False).items()
-            if isinstance(v, list)
-        }
-    )
     est.input_shape_ = m.input_shape
     est.n_features_in_ = int(np.prod(m.input_shape))
-    n_iter = int(m.metadata.get("n_iter", "0"))
+    n_iter = _meta_int({"n_iter": m.metadata.get("n_iter", "0")}, "n_iter", 0)
     mean = m.input_mean
+    if m.kind != "tlr":
+        raw = m.metadata.get("target_ndim", "2")
+        if raw not in ("1", "2") or (raw == "1" and m.n_outputs != 1):
+            raise _fail(
+                "metadata `target_ndim`: expected '2', or '1' with one output; "
+                f"found {raw!r} with {m.n_outputs} outputs"
+            )
+        est._y_ndim = int(raw)
     if m.kind == "tlr":
-        classes = json.loads(m.metadata.get("classes", "null")) or list(
-            range(m.n_experts)
-        )
+        classes = _meta_json(m, "classes", list, list(range(m.n_experts)))
+        if len(classes) != m.n_experts or any(
+            isinstance(c, list | dict) for c in classes
+        ):
+            raise _fail(
+                f"metadata `classes`: expected a list of {m.n_experts} labels, "
+                f"found {m.metadata.get('classes')!r}"
+            )
         est.classes_ = np.asarray(classes)
         est.objective_ = float("nan")
         est._set_fitted(m.factors("gate"), m.tensors["gate.bias"], mean, n_iter)
     elif m.kind == "trr":
-        est._y_ndim = int(m.metadata.get("target_ndim", "2"))
         est._set_fitted(m.factors("expert.0"), m.tensors["expert.0.bias"], mean, n_iter)
     else:
-        est._y_ndim = int(m.metadata.get("target_ndim", "2"))
-        info = json.loads(m.metadata.get("fit_info", "{}"))
-        est.log_likelihood_ = np.asarray(info.get("log_likelihood", []), dtype=float)
+        info = _meta_json(m, "fit_info", dict, {})
+        try:
+            est.log_likelihood_ = np.asarray(
+                info.get("log_likelihood", []), dtype=float
+            ).reshape(-1)
+        except (TypeError, ValueError):
+            raise _fail(
+                "metadata `fit_info`: expected `log_likelihood` to be a list of numbers"
+            ) from None
         est.converged_ = bool(info.get("converged", False))
-        est.init_used_ = info.get("init", "file")
+        est.init_used_ = str(info.get("init", "file"))
         est._set_fitted(
             m.factors("gate"),
             m.tensors["gate.bias"],
@@ -545,6 +563,22 @@ def from_model_file(m: ModelFile) -> Any:
             n_iter,
         )
     return est
+
+
+def _meta_json(m: ModelFile, key: str, kind: type, default: Any) -> Any:
+    """An optional JSON metadata value of the given type (``default`` if absent)."""
+    raw = m.metadata.get(key)
+    if raw is None:
+        return default
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = None
+    if not isinstance(value, kind):
+        raise _fail(
+            f"metadata `{key}`: expected a JSON {kind.__name__}, found {raw[:80]!r}"
+        )
+    return value
 
 
 # ---------------------------------------------------------------- reference forward

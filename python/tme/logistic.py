@@ -216,7 +216,10 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         Maximum number of L-BFGS iterations of the joint fit over all factors
         (after a few alternating sweeps over the modes that warm-start it).
     tol : float, default=1e-6
-        L-BFGS gradient tolerance, per unit of total sample weight.
+        Gradient tolerance of the joint L-BFGS fit, per unit of total sample
+        weight. The warm-up sweeps over the modes use it unscaled, as the
+        per-block L-BFGS gradient tolerance and as the relative change of the
+        weights that ends them early.
     random_state : int, RandomState instance or None, default=None
         Seeds the padding of the data-driven start.
 

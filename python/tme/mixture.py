@@ -16,7 +16,7 @@ from scipy.special import log_softmax, logsumexp, softmax
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.utils import check_random_state
+from sklearn.utils import check_array, check_random_state
 
 from . import _base, _cp
 from .exceptions import CollapsedExpertWarning
@@ -313,10 +313,12 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     # --------------------------------------------------------------- prediction
 
-    def _forward(self, X: ArrayLike) -> tuple[NDArray, NDArray]:
+    def _forward(self, X: ArrayLike, log: bool = False) -> tuple[NDArray, NDArray]:
+        """Gate probabilities (or their logarithms) and expert means."""
         X2, _ = _base.validate_X(self, X, fit=False)
         xc = X2 - self.input_mean_.reshape(-1)
-        gate = softmax(xc @ self._gate_weights.T + self.gate_bias_, axis=1)
+        logits = xc @ self._gate_weights.T + self.gate_bias_
+        gate = log_softmax(logits, axis=1) if log else softmax(logits, axis=1)
         mu = np.einsum("np,kjp->nkj", xc, self._expert_weights) + self.expert_bias_
         return gate, mu
 
@@ -374,10 +376,21 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         y : array_like of shape (n_samples,) or (n_samples, n_outputs)
         """
-        gate, mu = self._forward(X)
-        Y = np.asarray(y, dtype=np.float64).reshape(len(gate), -1)
-        log_comp = _log_gaussians(Y, mu.transpose(1, 0, 2), self.covariances_)
-        return float(np.sum(logsumexp(np.log(gate + 1e-300) + log_comp, axis=1)))
+        log_gate, mu = self._forward(X, log=True)
+        n, _, j = mu.shape
+        Y = check_array(
+            y, ensure_2d=False, dtype=np.float64, input_name="y"
+        )  # finite, numeric
+        if Y.shape not in ((n, j), (n,) if j == 1 else (n, j)):
+            raise ValueError(
+                f"y must have shape ({n}, {j})"
+                + (f" or ({n},)" if j == 1 else "")
+                + f" for {n} samples and {j} outputs; found {Y.shape}"
+            )
+        log_comp = _log_gaussians(
+            Y.reshape(n, j), mu.transpose(1, 0, 2), self.covariances_
+        )
+        return float(np.sum(logsumexp(log_gate + log_comp, axis=1)))
 
     def n_parameters(self) -> int:
         """Free parameters counted by :meth:`bic`.
@@ -403,8 +416,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         y : array_like of shape (n_samples,) or (n_samples, n_outputs)
         """
+        log_likelihood = self.log_likelihood(X, y)  # validates X and y
         n = np.shape(y)[0]
-        return -2.0 * self.log_likelihood(X, y) + self.n_parameters() * np.log(n)
+        return -2.0 * log_likelihood + self.n_parameters() * np.log(n)
 
 
 # ---------------------------------------------------------------------- EM engine

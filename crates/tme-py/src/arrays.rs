@@ -118,7 +118,7 @@ impl<'py> Samples<'py> {
 ///
 /// A float64, aligned, C-contiguous ndarray is borrowed as is. Anything else (another
 /// dtype, Fortran order, a strided view, a list) is converted once with
-/// `numpy.ascontiguousarray(X, dtype=numpy.float64)`. Complex, boolean, object, string
+/// `numpy.require(X, numpy.float64, "CA")` (C order, aligned). Complex, boolean, object, string
 /// and other non-real dtypes are an InputError naming the dtype found.
 pub(crate) fn samples<'py>(
     obj: &Bound<'py, PyAny>,
@@ -155,15 +155,15 @@ pub(crate) fn samples<'py>(
 }
 
 /// The conversion path of [`samples`]: `numpy.asarray`, a dtype check, then
-/// `numpy.ascontiguousarray(..., dtype=float64)`. Returns the converted array and the
-/// shape before conversion (`ascontiguousarray` turns a 0-d array into shape (1,)).
+/// `numpy.require(..., float64, "CA")`. Returns the converted array and the
+/// shape before conversion (the caller's own shape, used for every shape check).
 fn convert<'py>(
     py: Python<'py>,
     obj: &Bound<'py, PyAny>,
     argument: &'static str,
 ) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Vec<usize>)> {
     static ASARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
-    static ASCONTIGUOUSARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+    static REQUIRE: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
     let array = match obj.cast::<PyUntypedArray>() {
         Ok(a) => a.clone(),
         Err(_) => {
@@ -202,9 +202,11 @@ fn convert<'py>(
         ));
     }
     let shape = array.shape().to_vec();
-    let ascontiguousarray = numpy_function(py, &ASCONTIGUOUSARRAY, "ascontiguousarray")?;
-    let converted = ascontiguousarray
-        .call1((array, numpy::dtype::<f64>(py)))?
+    // `require(..., "CA")`, not `ascontiguousarray`: an unaligned float64 C-contiguous
+    // array is returned as is by the latter, and must be copied to be read as f64s.
+    let require = numpy_function(py, &REQUIRE, "require")?;
+    let converted = require
+        .call1((array, numpy::dtype::<f64>(py), "CA"))?
         .cast_into::<PyArrayDyn<f64>>()
         .map_err(|e| PyRuntimeError::new_err(format!("internal error: {e}")))?;
     Ok((converted, shape))
