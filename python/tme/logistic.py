@@ -319,7 +319,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
                 f"TensorLogisticRegression did not converge in max_iter={max_iter} "
                 f"L-BFGS iterations (tol={tol}); increase max_iter or tol.",
                 ConvergenceWarning,
-                stacklevel=2,
+                stacklevel=3,  # past the single_blas_thread wrapper
             )
         self.objective_ = objective
         self._set_fitted(factors, bias, mean.reshape(shape), n_iter)

@@ -265,7 +265,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 f"TensorMixtureOfExperts did not converge in max_iter={max_iter} EM "
                 f"iterations (tol={tol}); increase max_iter or tol.",
                 ConvergenceWarning,
-                stacklevel=2,
+                stacklevel=3,  # past the single_blas_thread wrapper
             )
         if best.collapsed:
             warnings.warn(
@@ -273,7 +273,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 f"{_COLLAPSE_MASS} sample of responsibility during EM; they were "
                 "kept (weights shrunk by the penalty, covariance widened).",
                 CollapsedExpertWarning,
-                stacklevel=2,
+                stacklevel=3,  # past the single_blas_thread wrapper
             )
         self.log_likelihood_ = np.asarray(best.history)
         self.converged_ = best.converged

@@ -187,7 +187,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
                 f"TensorRidge did not converge in max_iter={max_iter} ALS sweeps "
                 f"(tol={tol}); increase max_iter or tol.",
                 ConvergenceWarning,
-                stacklevel=2,
+                stacklevel=3,  # past the single_blas_thread wrapper
             )
         self._set_fitted(factors, bias, mean.reshape(shape), n_iter)
         return self
