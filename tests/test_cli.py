@@ -108,3 +108,10 @@ def test_console_script_is_installed():
     )
     assert done.returncode == 2
     assert done.stderr.strip().endswith("no such file")
+
+
+def test_reproduce_shapes_quick(tmp_path, capsys):
+    assert main(["reproduce", "shapes", "--quick", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| true-assignments |" in out or "true-assign" in out
+    assert (tmp_path / "shapes.csv").exists()

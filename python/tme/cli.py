@@ -188,6 +188,21 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    run_demo(
+        args.out, n_participants=args.participants, seed=args.seed, quiet=args.quiet
+    )
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments import shapes
+
+    return shapes.main(args.options)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tme`` (exposed for the documentation and tests)."""
     parser = argparse.ArgumentParser(
@@ -197,6 +212,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=io.package_version())
     sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser(
+        "demo", help="the main job on simulated bracelet data (about a minute)"
+    )
+    demo.add_argument("--out", default="tme-demo", help="output folder")
+    demo.add_argument("--participants", type=int, default=3)
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--quiet", action="store_true")
+    demo.set_defaults(run=_cmd_demo)
+
+    reproduce = sub.add_parser(
+        "reproduce", help="rerun an experiment of the paper (shapes)"
+    )
+    reproduce.add_argument("experiment", choices=["shapes"])
+    reproduce.add_argument(
+        "options",
+        nargs=argparse.REMAINDER,
+        help="options of the experiment (see: tme reproduce shapes --help)",
+    )
+    reproduce.set_defaults(run=_cmd_reproduce)
 
     fit = sub.add_parser("fit", help="fit a model on .npy/.npz data and save it")
     fit.add_argument("data", help=".npz with arrays X and y (or a .npy of X)")

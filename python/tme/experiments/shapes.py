@@ -982,7 +982,7 @@ def plot_sweeps(
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: run the experiment, print the table, write CSV and figures."""
     parser = argparse.ArgumentParser(
-        prog="python -m tme.experiments.shapes",
+        prog="tme reproduce shapes",
         description="The 2-D shapes experiment of the TME paper.",
     )
     parser.add_argument(
