@@ -198,9 +198,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .experiments import shapes
+    from .experiments import shapes, tmg
 
-    return shapes.main(args.options)
+    experiment = tmg if args.experiment == "tmg" else shapes
+    return experiment.main(args.options)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -223,9 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(run=_cmd_demo)
 
     reproduce = sub.add_parser(
-        "reproduce", help="rerun an experiment of the paper (shapes)"
+        "reproduce", help="rerun an experiment of the paper (shapes, tmg)"
     )
-    reproduce.add_argument("experiment", choices=["shapes"])
+    reproduce.add_argument("experiment", choices=["shapes", "tmg"])
     reproduce.add_argument(
         "options",
         nargs=argparse.REMAINDER,

@@ -6,6 +6,10 @@
     a cross gate and disk / T-shape experts, the Figure 3-like image grid and the
     Figure 4-like sample-size and noise sweeps. Figures need the optional
     ``plots`` extra (matplotlib); the numbers do not.
+:mod:`tme.experiments.tmg`
+    The tactile-myography comparison on simulated participants (Tables I-II,
+    Figure 6): RR, ME, GP, TRR and TME, hyperparameters by grouped cross-validation,
+    TRR and TME timed through the Rust Predictor.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-__all__ = ["shapes"]
+__all__ = ["shapes", "tmg"]
 
 
 def __getattr__(name: str) -> ModuleType:

@@ -1,0 +1,115 @@
+"""Tests of the tactile-myography comparison (tme.experiments.tmg)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tme.experiments import tmg
+
+METHODS = ("RR", "GP", "TRR", "TME")
+RR_ALPHAS = (1e-1, 10.0)
+TRR_RANKS = (1, 2)
+TME_RANKS = ((1, 1), (2, 2))
+
+
+@pytest.fixture(scope="module")
+def result() -> tmg.TmgResult:
+    """A tiny run: 2 participants at 5 Hz, GP on 150 samples."""
+    return tmg.run_tmg(
+        n_participants=2,
+        methods=METHODS,
+        rate_hz=5.0,
+        cv_folds=3,
+        trr_ranks=TRR_RANKS,
+        tme_ranks=TME_RANKS,
+        random_state=0,
+        rr_alphas=RR_ALPHAS,
+        max_train_gp=150,
+        n_timing=50,
+    )
+
+
+def _table_body(table: str) -> list[list[str]]:
+    lines = table.splitlines()
+    assert lines[1].startswith("| ---")
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+
+
+def test_tables_have_one_row_per_method(result: tmg.TmgResult) -> None:
+    for table in (tmg.table_rmse(result), tmg.table_times(result)):
+        body = _table_body(table)
+        assert [row[0] for row in body] == list(METHODS)
+    assert len(result.fits) == 2 * len(METHODS)
+
+
+def test_rmse_plausible_and_wins_sum(result: tmg.TmgResult) -> None:
+    for f in result.fits:
+        assert math.isfinite(f.rmse) and 0 < f.rmse < 1, (f.method, f.rmse)
+    wins = result.wins()
+    assert sum(wins.values()) == result.n_participants == 2
+    body = _table_body(tmg.table_rmse(result))
+    assert sum(int(row[2]) for row in body) == 2
+    # The mean in Table I is the mean of the per-participant RMSE.
+    for row in body:
+        mean = float(row[1].split("+-")[0])
+        assert mean == pytest.approx(result.rmse(row[0]).mean(), abs=1e-4)
+
+
+def test_tme_beats_linear_ridge(result: tmg.TmgResult) -> None:
+    # Six saturating patterns: the mixture must do better than one linear map.
+    assert result.rmse("TME").mean() < result.rmse("RR").mean()
+
+
+def test_hyperparameters_from_grids(result: tmg.TmgResult) -> None:
+    for f in result.fits:
+        hp = f.hyperparameters
+        if f.method == "RR":
+            assert hp["alpha"] in RR_ALPHAS
+        elif f.method == "TRR":
+            assert hp["rank"] in TRR_RANKS
+        elif f.method == "TME":
+            assert (hp["gate_rank"], hp["expert_rank"]) in TME_RANKS
+        else:
+            assert "RBF" in hp["kernel"]
+            assert f.n_train_used <= 150 < f.n_train
+        if f.method != "GP":
+            assert f.cv.startswith("GroupKFold(3) by repetition")
+            assert f.n_train_used == f.n_train
+
+
+def test_times_and_predictor_flag(result: tmg.TmgResult) -> None:
+    for f in result.fits:
+        assert f.train_time > 0 and f.test_time_ms > 0
+        assert f.timed_with_predictor == (f.method in ("TRR", "TME"))
+
+
+def test_csv_round_trip(result: tmg.TmgResult, tmp_path: Path) -> None:
+    path = tmg.write_csv(result, tmp_path / "tmg.csv")
+    rows = tmg.read_csv(path)
+    assert rows == tmg.table_rows(result)
+    assert json.loads(rows[0]["hyperparameters"]) == result.fits[0].hyperparameters
+
+
+def test_groups_follow_repetitions() -> None:
+    stamps = np.array([0.0, 19.9, 20.0, 119.9, 120.0, 359.0])
+    assert tmg._groups(stamps, 3).tolist() == [0, 0, 0, 0, 1, 2]
+    assert tmg._groups(stamps, 5).tolist() == [0, 0, 1, 5, 6, 17]
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="methods"):
+        tmg.run_tmg(n_participants=1, methods=("SVM",))
+    with pytest.raises(ValueError, match="empty"):
+        tmg.run_tmg(n_participants=1, methods=("TRR",), trr_ranks=())
+
+
+def test_figure_written(result: tmg.TmgResult, tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    path = tmg.plot_predictions(result, tmp_path / "fig6.png")
+    assert path.stat().st_size > 10_000
+    with pytest.raises(ValueError, match="none of"):
+        tmg.plot_predictions(result, tmp_path / "x.png", methods=("ME",))
