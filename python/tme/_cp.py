@@ -208,6 +208,26 @@ def softmax_block(
     return theta[: k * f].reshape(k, f), theta[k * f :].copy(), loss, converged
 
 
+def cross_moment_start(
+    Xc: Array,
+    targets: Array,
+    weights: Array,
+    shape: tuple[int, ...],
+    rank: int,
+    rng: np.random.Generator,
+) -> list[Array]:
+    """:func:`init_factors` from the weighted, centred cross-moments of the samples
+    and each group's target: ``sum_n w_gn (t_gn - tbar_g) Xc_n`` (G, *shape).
+
+    ``targets`` is (G, n); ``weights`` is (G, n) or (n,).
+    """
+    w = np.broadcast_to(weights, targets.shape)
+    mass = np.maximum(w.sum(axis=1), 1e-300)
+    t_mean = np.sum(w * targets, axis=1) / mass
+    cross = ((targets - t_mean[:, None]) * w) @ Xc
+    return init_factors(cross.reshape(-1, *shape), rank, rng)
+
+
 def init_factors(cross: Array, rank: int, rng: np.random.Generator) -> list[Array]:
     """Data-driven start for CP factors: per group and mode, the leading ``rank``
     left singular vectors of the unfolded cross-moment tensor (G, I_0, ..., I_D-1),

@@ -168,11 +168,10 @@ def _plot(
     latency: np.ndarray,
     write: Callable[..., None],
 ) -> list[Path]:
-    try:
-        import matplotlib
+    from .experiments._report import pyplot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    try:
+        plt = pyplot()
     except ImportError:
         write('no plots: matplotlib is not installed (pip install "tme[plots]")')
         return []

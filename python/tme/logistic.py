@@ -183,10 +183,8 @@ def start_factors(
 ) -> tuple[list[NDArray], NDArray]:
     """Data-driven start of a CP softmax model: the other modes from the class-mean
     differences, the first mode at zero, biases at the log class frequencies."""
-    sw = weights.sum()
-    prior = weights @ targets / sw
-    cross = ((targets - prior) * weights[:, None]).T @ Xc
-    factors = _cp.init_factors(cross.reshape(-1, *shape), rank, rng)
+    prior = weights @ targets / weights.sum()
+    factors = _cp.cross_moment_start(Xc, targets.T, weights, shape, rank, rng)
     factors[0] = np.zeros_like(factors[0])
     return factors, np.log(np.clip(prior, 1e-12, None))
 

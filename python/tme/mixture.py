@@ -536,11 +536,8 @@ class _Problem:
             # every (expert, output) pair of the group is one weighted CP ridge
             w = np.repeat(resp[:, group].T, self.j, axis=0)  # (G * J, n)
             targets = np.tile(self.Y.T, (len(group), 1))
-            sw = np.maximum(w.sum(axis=1), 1e-300)
-            t_mean = np.sum(w * targets, axis=1) / sw
-            cross = ((targets - t_mean[:, None]) * w) @ self.Xc
-            factors = _cp.init_factors(
-                cross.reshape(-1, *self.shape), self.ranks[group[0]], rng
+            factors = _cp.cross_moment_start(
+                self.Xc, targets, w, self.shape, self.ranks[group[0]], rng
             )
             factors, bias, _, _ = fit_ridge_factors(
                 self.unfolded,

@@ -173,9 +173,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         sw, mean, Xc, rng = self._centred(X2, sample_weight)
         shape = self.input_shape_
         unfolded = _base.unfoldings(Xc, shape)
-        t_mean = targets @ sw / sw.sum()
-        cross = ((targets - t_mean[:, None]) * sw) @ Xc
-        factors = _cp.init_factors(cross.reshape(-1, *shape), rank, rng)
+        factors = _cp.cross_moment_start(Xc, targets, sw, shape, rank, rng)
         moments = None
         if _cp.use_moments(shape, rank, len(targets)):
             moments = _cp.Moments(Xc, targets.T, sw[None], shape)

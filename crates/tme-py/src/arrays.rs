@@ -277,9 +277,17 @@ pub(crate) fn out_buffer<'py>(
     x: &Bound<'py, PyArrayDyn<f64>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let py = obj.py();
-    let expected = format!("a writeable float64 C-contiguous array of shape ({len},)");
-    let fail =
-        |found: String| input_error(py, format!("`out`: expected {expected}, found {found}"));
+    // The message is built only on failure: this runs on every predict_one call,
+    // which must not allocate.
+    let fail = |found: String| {
+        input_error(
+            py,
+            format!(
+                "`out`: expected a writeable float64 C-contiguous array of shape \
+                 ({len},), found {found}"
+            ),
+        )
+    };
     let array = match obj.cast::<PyArray1<f64>>() {
         Ok(a) => a,
         Err(_) => {

@@ -82,7 +82,6 @@ Command line::
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import time
 import warnings
@@ -97,6 +96,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..datasets.shapes import make_tme_data, shape_image
 from ..mixture import TensorMixtureOfExperts
+from ._report import pyplot, write_rows_csv
 
 __all__ = [
     "EXPERT_SHAPES",
@@ -686,15 +686,7 @@ def write_csv(result: ShapesResult, path: str | Path) -> Path:
     pathlib.Path
         The path written.
     """
-    path = Path(path)
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(TABLE_COLUMNS))
-        writer.writeheader()
-        for row in table_rows(result):
-            writer.writerow(
-                {k: repr(v) if isinstance(v, float) else v for k, v in row.items()}
-            )
-    return path
+    return write_rows_csv(table_rows(result), TABLE_COLUMNS, path)
 
 
 # --------------------------------------------------------------------- sweeps
@@ -842,21 +834,6 @@ def run_sweeps(
 # -------------------------------------------------------------------- figures
 
 
-def _pyplot() -> Any:
-    """matplotlib.pyplot on the Agg backend (lazy import of the ``plots`` extra)."""
-    try:
-        import matplotlib
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the figures need matplotlib: pip install 'tme[plots]' "
-            "(or pip install matplotlib)"
-        ) from exc
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_weights(
     result: ShapesResult, path: str | Path, protocol: str | None = None
 ) -> Path:
@@ -881,7 +858,7 @@ def plot_weights(
     pathlib.Path
         The path written.
     """
-    plt = _pyplot()
+    plt = pyplot()
     if protocol is None:
         protocol = (
             "true-assignments"
@@ -944,7 +921,7 @@ def plot_sweeps(
     """
     if metric not in ("rmse_experts_pooled", "rmse_gate", "rmse_all"):
         raise ValueError(f"unknown metric {metric!r}")
-    plt = _pyplot()
+    plt = pyplot()
     labels = sorted({p.label for p in result.points}, key=lambda s: (s != "ME", s))
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), layout="constrained")
     for ax, variable, xlabel in (

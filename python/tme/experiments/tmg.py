@@ -86,6 +86,7 @@ from ..datasets.tmg import (
 )
 from ..mixture import TensorMixtureOfExperts
 from ..ridge import TensorRidge
+from ._report import pyplot, write_rows_csv
 
 __all__ = [
     "CSV_COLUMNS",
@@ -694,15 +695,7 @@ def write_csv(result: TmgResult, path: str | Path) -> Path:
     pathlib.Path
         The path written.
     """
-    path = Path(path)
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(CSV_COLUMNS))
-        writer.writeheader()
-        for row in table_rows(result):
-            writer.writerow(
-                {k: repr(v) if isinstance(v, float) else v for k, v in row.items()}
-            )
-    return path
+    return write_rows_csv(table_rows(result), CSV_COLUMNS, path)
 
 
 def read_csv(path: str | Path) -> list[dict[str, Any]]:
@@ -733,21 +726,6 @@ def read_csv(path: str | Path) -> list[dict[str, Any]]:
 
 
 # -------------------------------------------------------------------- figures
-
-
-def _pyplot() -> Any:
-    """matplotlib.pyplot on the Agg backend (lazy import of the ``plots`` extra)."""
-    try:
-        import matplotlib
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the figures need matplotlib: pip install 'tme[plots]' "
-            "(or pip install matplotlib)"
-        ) from exc
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_predictions(
@@ -791,7 +769,7 @@ def plot_predictions(
         raise ValueError(f"none of {tuple(methods)} in the predictions")
     rate = float(data.get("rate_hz", 1.0))
     t = np.arange(len(Y)) / rate
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(
         len(MOVEMENTS), 1, figsize=(9, 9), sharex=True, layout="constrained"
     )
