@@ -111,7 +111,11 @@ def test_console_script_is_installed():
 
 
 def test_reproduce_shapes_quick(tmp_path, capsys):
-    assert main(["reproduce", "shapes", "--quick", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
+    argv = ["reproduce", "shapes", "--quick", "--quiet", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    out = captured.out
+    assert "true-assignments / ME:" not in out  # --quiet: no per-fit lines
+    assert captured.err == ""  # and no progress bar
     assert "| true-assignments |" in out or "true-assign" in out
     assert (tmp_path / "shapes.csv").exists()

@@ -18,6 +18,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from .datasets.tmg import MOVEMENTS, simulate_participant, train_test_split
+from .experiments._report import iterate
 from .mixture import TensorMixtureOfExperts
 from .ridge import TensorRidge
 
@@ -26,16 +27,6 @@ __all__ = ["run_demo"]
 
 def _rmse(pred: np.ndarray, truth: np.ndarray) -> float:
     return float(np.sqrt(np.mean((pred - truth) ** 2)))
-
-
-def _progress(quiet: bool) -> Callable[..., Any]:
-    if quiet:
-        return lambda it, **_: it
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return lambda it, **_: it
-    return lambda it, **kw: tqdm(it, file=sys.stderr, leave=False, **kw)
 
 
 def run_demo(
@@ -76,7 +67,6 @@ def run_demo(
         if quiet
         else (lambda *a: print(*a, file=stream or sys.stdout, flush=True))
     )
-    progress = _progress(quiet)
     write(
         f"tme demo: {n_participants} virtual participants, 8 x 40 tactile bracelet, "
         f"6 movements ({', '.join(MOVEMENTS)}); seed {seed}"
@@ -84,7 +74,7 @@ def run_demo(
     write("training on zero and full activation, testing on the transitions")
     rmse: dict[str, list[float]] = {"TME": [], "RR": []}
     first: dict[str, Any] = {}
-    for p in progress(range(n_participants), desc="participants"):
+    for p in iterate(range(n_participants), "participants", quiet):
         rec = simulate_participant(p, random_state=seed)
         X_train, Y_train, labels, X_test, Y_test = train_test_split(rec)
         start = time.perf_counter()
@@ -131,7 +121,7 @@ def run_demo(
     stream_pred = np.empty((len(X_test), predictor.prediction_len))
     latency = np.empty(len(X_test))
     clock = time.perf_counter_ns
-    for i in progress(range(len(X_test)), desc="real-time loop"):
+    for i in iterate(range(len(X_test)), "real-time loop", quiet):
         frame = X_test[i]  # one preprocessed frame as it arrives
         t0 = clock()
         predictor.predict_one(frame, out=out_buf)

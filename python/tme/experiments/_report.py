@@ -1,18 +1,66 @@
-"""What the experiments share for their output: CSV tables and matplotlib figures.
+"""What the experiments share for their output: progress, CSV tables and figures.
 
-One CSV writer (full-precision floats, written atomically like the model files) and
-one lazy import of matplotlib on the Agg backend (the optional ``plots`` extra).
+One progress display (tqdm bars on stderr, silenced by ``quiet``), one CSV writer
+(full-precision floats, written atomically like the model files) and one lazy import
+of matplotlib on the Agg backend (the optional ``plots`` extra).
 """
 
 from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterable, Sequence
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from ..io import write_atomic
+
+T = TypeVar("T")
+
+
+def iterate(items: Iterable[T], desc: str, quiet: bool = False) -> Iterable[T]:
+    """``items`` behind a tqdm progress bar on stderr (``items`` itself when quiet).
+
+    Examples
+    --------
+    >>> list(iterate(range(3), "steps", quiet=True))
+    [0, 1, 2]
+    """
+    if quiet:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc=desc, file=sys.stderr, leave=False)
+
+
+@contextmanager
+def progress_lines(
+    total: int, desc: str, quiet: bool = False
+) -> Iterator[Callable[[str], None]]:
+    """A ``progress(message)`` callback for a run of ``total`` steps.
+
+    Each call prints ``message`` on stdout (above the bar) and advances a tqdm bar on
+    stderr. When ``quiet``, the callback does nothing.
+
+    Examples
+    --------
+    >>> with progress_lines(2, "fits", quiet=True) as progress:
+    ...     progress("first fit done")
+    """
+    if quiet:
+        yield lambda message: None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=total, desc=desc, file=sys.stderr, leave=False) as bar:
+
+        def report(message: str) -> None:
+            bar.write(message, file=sys.stdout)
+            bar.update()
+
+        yield report
 
 
 def write_rows_csv(

@@ -96,7 +96,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..datasets.shapes import make_tme_data, shape_image
 from ..mixture import TensorMixtureOfExperts
-from ._report import pyplot, write_rows_csv
+from ._report import progress_lines, pyplot, write_rows_csv
 
 __all__ = [
     "EXPERT_SHAPES",
@@ -970,18 +970,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sweeps", action="store_true", help="also run the sweeps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="directory for CSV and figures")
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress bar or per-fit lines"
+    )
     args = parser.parse_args(argv)
-    kwargs: dict[str, Any] = {"random_state": args.seed, "progress": print}
+    ranks = (1, 2) if args.quick else (1, 2, 3)
+    kwargs: dict[str, Any] = {"random_state": args.seed, "ranks": ranks}
     if args.quick:
-        kwargs.update(size=32, n_per_expert=150, ranks=(1, 2), n_init=2)
-    result = run_shapes(**kwargs)
+        kwargs.update(size=32, n_per_expert=150, n_init=2)
+    n_fits = len(PROTOCOLS) * (1 + len(ranks) ** 2)
+    with progress_lines(n_fits, "shapes fits", args.quiet) as progress:
+        result = run_shapes(progress=progress, **kwargs)
     print()
     print(describe(result))
     print()
     print(results_table(result))
     sweeps = None
     if args.sweeps:
-        skw: dict[str, Any] = {"seeds": (args.seed,), "progress": print}
+        skw: dict[str, Any] = {
+            "seeds": (args.seed,),
+            "n_per_expert_values": (50, 100, 250, 500),
+            "noise_values": (0.01, 0.05, 0.1, 0.2, 0.5),
+        }
         if args.quick:
             skw.update(
                 size=32,
@@ -989,7 +999,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 n_per_expert=150,
                 n_init=2,
             )
-        sweeps = run_sweeps(**skw)
+        n_points = len(skw["n_per_expert_values"]) + len(skw["noise_values"])
+        with progress_lines(2 * n_points, "sweep fits", args.quiet) as progress:
+            sweeps = run_sweeps(progress=progress, **skw)
         print(f"sweeps: {sweeps.total_time:.1f} s")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -86,7 +86,7 @@ from ..datasets.tmg import (
 )
 from ..mixture import TensorMixtureOfExperts
 from ..ridge import TensorRidge
-from ._report import pyplot, write_rows_csv
+from ._report import progress_lines, pyplot, write_rows_csv
 
 __all__ = [
     "CSV_COLUMNS",
@@ -816,13 +816,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--participants", type=int, help="participants (default 9)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="directory for CSV and figure")
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress bar or per-fit lines"
+    )
     args = parser.parse_args(argv)
-    kwargs: dict[str, Any] = {"random_state": args.seed, "progress": print}
+    kwargs: dict[str, Any] = {"random_state": args.seed, "n_participants": 9}
     if args.quick:
         kwargs.update(QUICK, n_participants=2)
     if args.participants is not None:
         kwargs["n_participants"] = args.participants
-    result = run_tmg(**kwargs)
+    n_fits = max(kwargs["n_participants"], 0) * len(METHODS)
+    with progress_lines(n_fits, "tmg fits", args.quiet) as progress:
+        result = run_tmg(progress=progress, **kwargs)
     print()
     print(describe(result))
     print()
