@@ -113,3 +113,37 @@ def test_figure_written(result: tmg.TmgResult, tmp_path: Path) -> None:
     assert path.stat().st_size > 10_000
     with pytest.raises(ValueError, match="none of"):
         tmg.plot_predictions(result, tmp_path / "x.png", methods=("ME",))
+
+
+def test_parameters_option_parses_and_validates() -> None:
+    p = tmg._parameters('{"noise_counts": 32, "session_shift": 1}')
+    assert (p.noise_counts, p.session_shift) == (32.0, 1.0)
+    assert p.crosstalk == tmg.TMGParameters().crosstalk  # others keep defaults
+    for text, message in [
+        ('{"noise": 3}', "unknown simulator parameters \\['noise'\\]"),
+        ("[1, 2]", "expected a JSON object"),
+        ("{noise}", "not JSON"),
+        ('{"lag_s": "1"}', "every value must be a number"),
+        ('{"lag_s": -1}', "lag_s must be finite and >= 0"),
+    ]:
+        with pytest.raises(tmg.argparse.ArgumentTypeError, match=message):
+            tmg._parameters(text)
+
+
+def test_run_uses_the_given_simulator_parameters() -> None:
+    def rr(parameters: tmg.TMGParameters | None) -> tmg.TmgResult:
+        return tmg.run_tmg(
+            n_participants=1,
+            methods=("RR",),
+            rate_hz=5.0,
+            rr_alphas=(1.0,),
+            n_timing=5,
+            random_state=0,
+            parameters=parameters,
+        )
+
+    default, noisy = rr(None), rr(tmg.TMGParameters(noise_counts=200.0))
+    assert default.parameters == tmg.TMGParameters()
+    assert "changed from the defaults" not in tmg.describe(default)
+    assert '{"noise_counts": 200.0}' in tmg.describe(noisy)
+    assert noisy.rmse("RR")[0] > default.rmse("RR")[0]

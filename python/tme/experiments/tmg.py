@@ -70,7 +70,7 @@ import json
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +81,7 @@ from ..datasets.tmg import (
     CYCLE_S,
     MOVEMENTS,
     N_REPETITIONS,
+    TMGParameters,
     simulate_participant,
     train_test_split,
 )
@@ -177,8 +178,8 @@ class TmgResult:
     Attributes
     ----------
     n_participants, methods, rate_hz, cv_folds, rr_alphas, me_alphas, trr_ranks,
-    tme_ranks, max_train, max_train_gp, n_timing, random_state
-        The arguments of :func:`run_tmg`.
+    tme_ranks, max_train, max_train_gp, n_timing, random_state, parameters
+        The arguments of :func:`run_tmg` (``parameters`` as used, never None).
     fits : list of MethodFit
         One per (participant, method), participants in order.
     first_participant : dict
@@ -201,6 +202,7 @@ class TmgResult:
     max_train_gp: int
     n_timing: int
     random_state: int | None
+    parameters: TMGParameters = field(default_factory=TMGParameters)
     fits: list[MethodFit] = field(default_factory=list)
     first_participant: dict[str, Any] = field(default_factory=dict, repr=False)
     participant_times: list[float] = field(default_factory=list)
@@ -434,6 +436,7 @@ def run_tmg(
     me_alphas: Sequence[float] = (1e-2, 1.0),
     max_train_gp: int = 600,
     n_timing: int = 200,
+    parameters: TMGParameters | None = None,
 ) -> TmgResult:
     """Fit every method for every virtual participant and test on the transitions.
 
@@ -465,6 +468,9 @@ def run_tmg(
         Training samples of the GP (evenly in time).
     n_timing : int, default=200
         Test samples of the one-sample timing loop of RR, ME and GP.
+    parameters : TMGParameters, optional
+        Simulator parameters (default: ``TMGParameters()``), e.g. to see how the
+        comparison changes on harder data.
 
     Returns
     -------
@@ -509,10 +515,16 @@ def run_tmg(
         max_train_gp=int(max_train_gp),
         n_timing=int(n_timing),
         random_state=random_state,
+        parameters=TMGParameters() if parameters is None else parameters,
     )
     for p in range(result.n_participants):
         t_part = time.perf_counter()
-        rec = simulate_participant(p, rate_hz=rate_hz, random_state=random_state)
+        rec = simulate_participant(
+            p,
+            rate_hz=rate_hz,
+            random_state=random_state,
+            parameters=result.parameters,
+        )
         Xtr, Ytr, labels, Xte, Yte = train_test_split(rec)
         stamps = rec.timestamps[rec.phase != "transition"]
         rows = _even(len(Xtr), max_train)
@@ -641,13 +653,23 @@ def describe(result: TmgResult) -> str:
         else ""
     )
     unit = "repetition" if result.cv_folds <= N_REPETITIONS else "stimulus cycle"
+    changed = {
+        f.name: getattr(result.parameters, f.name)
+        for f in fields(TMGParameters)
+        if getattr(result.parameters, f.name) != f.default
+    }
+    params = (
+        f" Simulator parameters changed from the defaults: {json.dumps(changed)}."
+        if changed
+        else ""
+    )
     return "\n".join(
         [
             f"Simulated tactile myography (tme.datasets.tmg, NOT the paper's data): "
             f"{result.n_participants} virtual participants, {result.rate_hz:g} Hz, "
             f"seed {result.random_state}; train on rest and full activation, test "
             "on the transitions; frames low-passed (1 Hz), centred and divided by "
-            "their training std.",
+            f"their training std.{params}",
             f"Hyperparameters by GroupKFold({result.cv_folds}) by {unit} (negative "
             f"RMSE): RR alpha in {list(result.rr_alphas)}, ME alpha in "
             f"{list(result.me_alphas)}, TRR rank in {list(result.trr_ranks)}, TME "
@@ -802,6 +824,30 @@ QUICK = {
 }
 
 
+def _parameters(text: str) -> TMGParameters:
+    """``--parameters``: a JSON object of TMGParameters fields."""
+    try:
+        values = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc})") from None
+    if not isinstance(values, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object; found {text!r}")
+    known = [f.name for f in fields(TMGParameters)]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"unknown simulator parameters {unknown}; expected some of {known}"
+        )
+    if not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values.values()
+    ):
+        raise argparse.ArgumentTypeError(f"every value must be a number; found {text}")
+    try:
+        return TMGParameters(**{k: float(v) for k, v in values.items()})
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: run the comparison, print Tables I and II, write CSV, figure."""
     parser = argparse.ArgumentParser(
@@ -817,10 +863,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="directory for CSV and figure")
     parser.add_argument(
+        "--parameters",
+        type=_parameters,
+        metavar="JSON",
+        help="simulator parameters to change, as a JSON object, e.g. "
+        "'{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters)",
+    )
+    parser.add_argument(
         "--quiet", action="store_true", help="no progress bar or per-fit lines"
     )
     args = parser.parse_args(argv)
-    kwargs: dict[str, Any] = {"random_state": args.seed, "n_participants": 9}
+    kwargs: dict[str, Any] = {
+        "random_state": args.seed,
+        "n_participants": 9,
+        "parameters": args.parameters,
+    }
     if args.quick:
         kwargs.update(QUICK, n_participants=2)
     if args.participants is not None:
