@@ -733,9 +733,14 @@ class SweepResult:
         )
 
 
+#: Samples per expert of the sample-size sweep: dense around the number of CP
+#: parameters of a rank-2 64 x 64 expert (2 * (64 + 64) = 256), where the error peaks.
+SWEEP_SIZES = (50, 100, 200, 300, 400, 500, 750, 1000)
+
+
 def run_sweeps(
     size: int = 64,
-    n_per_expert_values: Sequence[int] = (50, 100, 250, 500),
+    n_per_expert_values: Sequence[int] = SWEEP_SIZES,
     noise_values: Sequence[float] = (0.01, 0.05, 0.1, 0.2, 0.5),
     n_per_expert: int = 500,
     noise: float = 0.1,
@@ -759,7 +764,8 @@ def run_sweeps(
     Parameters
     ----------
     size : int, default=64
-    n_per_expert_values : sequence of int, default=(50, 100, 250, 500)
+    n_per_expert_values : sequence of int, default=SWEEP_SIZES
+        Samples per expert of the sample-size sweep (50 to 1000).
     noise_values : sequence of float, default=(0.01, 0.05, 0.1, 0.2, 0.5)
     n_per_expert : int, default=500
         Samples per expert of the noise sweep.
@@ -968,12 +974,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="size 32, 150 samples per expert, ranks 1-2, n_init 2",
     )
     parser.add_argument("--sweeps", action="store_true", help="also run the sweeps")
+    parser.add_argument(
+        "--sweep-seeds",
+        type=int,
+        default=1,
+        metavar="K",
+        help="data sets per sweep point (seeds SEED .. SEED + K - 1; default 1)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, help="directory for CSV and figures")
     parser.add_argument(
         "--quiet", action="store_true", help="no progress bar or per-fit lines"
     )
     args = parser.parse_args(argv)
+    if args.sweep_seeds < 1:
+        parser.error(f"--sweep-seeds must be >= 1; found {args.sweep_seeds}")
     ranks = (1, 2) if args.quick else (1, 2, 3)
     kwargs: dict[str, Any] = {"random_state": args.seed, "ranks": ranks}
     if args.quick:
@@ -988,8 +1003,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweeps = None
     if args.sweeps:
         skw: dict[str, Any] = {
-            "seeds": (args.seed,),
-            "n_per_expert_values": (50, 100, 250, 500),
+            "seeds": tuple(range(args.seed, args.seed + args.sweep_seeds)),
+            "n_per_expert_values": SWEEP_SIZES,
             "noise_values": (0.01, 0.05, 0.1, 0.2, 0.5),
         }
         if args.quick:
@@ -1000,7 +1015,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 n_init=2,
             )
         n_points = len(skw["n_per_expert_values"]) + len(skw["noise_values"])
-        with progress_lines(2 * n_points, "sweep fits", args.quiet) as progress:
+        n_sweep_fits = 2 * n_points * len(skw["seeds"])
+        with progress_lines(n_sweep_fits, "sweep fits", args.quiet) as progress:
             sweeps = run_sweeps(progress=progress, **skw)
         print(f"sweeps: {sweeps.total_time:.1f} s")
     if args.out is not None:
