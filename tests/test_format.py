@@ -1096,3 +1096,26 @@ def test_reader_uses_the_symmetric_part_of_a_covariance():
     stored = read.tensors["expert.0.covariance"]
     np.testing.assert_array_equal(stored, stored.T)
     np.testing.assert_allclose(stored, 0.5 * (cov + cov.T), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_saved_file_has_the_umask_permissions(tmp_path, umask):
+    est, _ = _fresh_ridge(5)
+    old = os.umask(umask)
+    try:
+        path = est.save(tmp_path / "model.tme")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_failed_write_leaves_no_temporary_file(tmp_path, monkeypatch):
+    est, _ = _fresh_ridge(6)
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="No space left"):
+        est.save(tmp_path / "model.tme")
+    assert os.listdir(tmp_path) == []

@@ -8,8 +8,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import secrets
 import struct
-import tempfile
 from dataclasses import dataclass, field
 from functools import reduce
 from importlib.metadata import PackageNotFoundError, version
@@ -110,9 +110,18 @@ def model_bytes(tensors: dict[str, NDArray], metadata: dict[str, str]) -> bytes:
 
 def write_atomic(path: PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` so that the file is either the old one or the
-    complete new one, never half-written."""
+    complete new one, never half-written. The file gets the permissions of a plain
+    ``open(path, "wb")`` (0o666 less the umask), not the temporary file's 0o600."""
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent or ".")
+    # Not tempfile.mkstemp: its file is 0o600 whatever the umask. O_EXCL with mode
+    # 0o666 lets the kernel apply the umask, as for any new file.
+    while True:
+        tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:  # pragma: no cover - 48 random bits
+            continue
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
