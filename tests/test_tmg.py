@@ -437,9 +437,16 @@ def test_wrong_column_count_in_a_row(small: Recording, tmp_path: Path) -> None:
 
 def test_wrong_column_name(small: Recording, tmp_path: Path) -> None:
     folder = _written(small, tmp_path)
-    _edit(folder / "stimulus.csv", 0, 3, "supination")
-    with pytest.raises(ValueError, match=r"column 4 should be 'wrist_supination'"):
+    _edit(folder / "tmg.csv", 0, 3, "r0c2")
+    with pytest.raises(ValueError, match=r"column 4 should be 'r0c02'; found 'r0c2'"):
         load_recording(folder)
+
+
+def test_stimulus_columns_name_the_movements(small: Recording, tmp_path: Path) -> None:
+    folder = _written(small, tmp_path)
+    _edit(folder / "stimulus.csv", 0, 3, "supination")
+    names = load_recording(folder).movements
+    assert names == (*small.movements[:2], "supination", *small.movements[3:])
 
 
 def test_not_a_number(small: Recording, tmp_path: Path) -> None:
@@ -527,3 +534,33 @@ def test_bad_metadata(small: Recording, tmp_path: Path) -> None:
 def test_movements_are_the_papers_six() -> None:
     assert len(MOVEMENTS) == 6
     assert MOVEMENTS[0] == "wrist_flexion" and MOVEMENTS[-1] == "little_finger_flexion"
+
+
+@pytest.mark.parametrize("frames_format", ["csv", "npy"])
+def test_teleop_recording_round_trip(tmp_path: Path, frames_format: str) -> None:
+    rec = simulate_participant(2, 2.0, 0, protocol=tmg.TELEOP_PROTOCOL)
+    folder = save_recording(rec, tmp_path, frames_format=frames_format)
+    header = (folder / "stimulus.csv").read_text().splitlines()[0].split(",")
+    assert header == ["time_s", *tmg.TELEOP_MOVEMENTS]
+    back = load_recording(folder)
+    assert back == rec and back.movements == tmg.TELEOP_MOVEMENTS
+
+
+@pytest.mark.parametrize(
+    ("header", "message"),
+    [
+        ("t,a,b", "header column 1 should be 'time_s'; found 't'"),
+        ("time_s", "one named column per movement"),
+        ("time_s,a,a", r"distinct and non-empty; found \['a', 'a'\]"),
+        ("time_s,a,", r"distinct and non-empty; found \['a', ''\]"),
+    ],
+)
+def test_bad_stimulus_header(
+    small: Recording, tmp_path: Path, header: str, message: str
+) -> None:
+    folder = _written(small, tmp_path)
+    file = folder / "stimulus.csv"
+    lines = file.read_text().splitlines()
+    file.write_text("\n".join([header, *lines[1:]]) + "\n")
+    with pytest.raises(ValueError, match=message):
+        load_recording(folder)

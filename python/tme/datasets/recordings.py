@@ -8,6 +8,7 @@ own, so a lab can write its data from any tool (spreadsheet, MATLAB, pandas)::
         tmg.csv          time_s, r0c00, r0c01, ..., r7c39   (1 + 320 columns)
           or tmg.npy     float array of shape (n, 320) or (n, 8, 40)
         stimulus.csv     time_s, wrist_flexion, ..., little_finger_flexion
+                         (one column per movement, named)
         phases.csv       time_s, phase, movement
 
 Every CSV file is comma-separated, UTF-8, with one header line followed by one line
@@ -16,10 +17,13 @@ increasing and equal (within 1 microsecond) in every file of the directory. Taxe
 column ``r{i}c{jj}`` is row ``i`` (0..7, along the forearm) and column ``jj``
 (00..39, around the forearm) of a frame; the columns are in C order (row-major),
 which is also the order of the 320 values of a ``tmg.npy`` row. ``stimulus.csv``
-holds the requested activation (in [0, 1]) of each movement of
-:data:`tme.datasets.tmg.MOVEMENTS`; ``phases.csv`` the phase label (``transition``,
-``activation`` or ``relaxation``) and the index (0..5) of the movement of the
-current cycle. ``docs/data.md`` describes the layout in full.
+holds the requested activation (in [0, 1]) of each movement, one named column per
+movement (:data:`tme.datasets.tmg.MOVEMENTS` for the offline protocol,
+:data:`tme.datasets.tmg.TELEOP_MOVEMENTS` for the teleoperation one; any distinct
+names are read, and become :attr:`Recording.movements`); ``phases.csv`` the phase
+label (``transition``, ``activation`` or ``relaxation``) and the index (0 .. number of
+movements - 1) of the movement of the current cycle. ``docs/data.md`` describes the
+layout in full.
 
 Files are untrusted input: a bad file raises :class:`ValueError` (or
 :class:`FileNotFoundError` when missing) naming the file, the expected and the
@@ -37,7 +41,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .tmg import MOVEMENTS, N_ALONG, N_AROUND, PHASES, Recording
+from .tmg import N_ALONG, N_AROUND, PHASES, Recording
 
 __all__ = [
     "FRAMES_CSV",
@@ -61,7 +65,6 @@ PHASES_CSV = "phases.csv"
 TAXEL_COLUMNS = tuple(f"r{i}c{j:02d}" for i in range(N_ALONG) for j in range(N_AROUND))
 _TIME = "time_s"
 _FRAMES_HEADER = (_TIME, *TAXEL_COLUMNS)
-_STIMULUS_HEADER = (_TIME, *MOVEMENTS)
 _PHASES_HEADER = (_TIME, "phase", "movement")
 #: Largest disagreement (s) allowed between the time columns of two files.
 _TIME_TOLERANCE_S = 1e-6
@@ -133,9 +136,10 @@ def save_recording(
     else:
         (folder / FRAMES_CSV).unlink(missing_ok=True)
         np.save(folder / FRAMES_NPY, np.ascontiguousarray(flat, dtype=np.float64))
-    stim = [times] + [_floats(recording.stimulus[:, k]) for k in range(len(MOVEMENTS))]
+    names = recording.movements
+    stim = [times] + [_floats(recording.stimulus[:, k]) for k in range(len(names))]
     (folder / STIMULUS_CSV).write_text(
-        ",".join(_STIMULUS_HEADER) + "\n" + _format_rows(stim), encoding="utf-8"
+        ",".join((_TIME, *names)) + "\n" + _format_rows(stim), encoding="utf-8"
     )
     labels = [times, recording.phase.tolist(), [str(m) for m in recording.movement]]
     (folder / PHASES_CSV).write_text(
@@ -180,6 +184,26 @@ def _read_rows(file: Path, header: tuple[str, ...]) -> list[list[str]]:
                 f"{file}: line {line}: expected {len(header)} columns, found {len(row)}"
             )
     return body
+
+
+def _stimulus_header(file: Path) -> tuple[str, ...]:
+    """The header of ``stimulus.csv``: ``time_s`` and distinct movement names."""
+    _require(file)
+    with file.open(newline="", encoding="utf-8") as handle:
+        header = tuple(cell.strip() for cell in next(csv.reader(handle), []))
+    if not header:
+        raise ValueError(f"{file}: empty file; expected the header time_s,<movements>")
+    if header[0] != _TIME:
+        raise ValueError(
+            f"{file}: header column 1 should be {_TIME!r}; found {header[0]!r}"
+        )
+    names = header[1:]
+    if not names or not all(names) or len(set(names)) != len(names):
+        raise ValueError(
+            f"{file}: expected one named column per movement after {_TIME!r}, "
+            f"distinct and non-empty; found {list(names)}"
+        )
+    return header
 
 
 def _to_float(file: Path, rows: list[list[str]], name: str) -> NDArray[np.float64]:
@@ -283,7 +307,8 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
         If a file is malformed: wrong header or column count, a value that is not
         a finite number, time_s not strictly increasing or disagreeing between
         files, files of different lengths, an unknown phase label, a movement
-        outside 0..5 or a stimulus outside [0, 1]. The message names the file,
+        outside 0 .. (number of stimulus columns - 1), a stimulus outside [0, 1],
+        or unnamed or repeated movement columns. The message names the file,
         the expected and the found value.
 
     Examples
@@ -309,7 +334,9 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
             "found both"
         )
     stim_file = folder / STIMULUS_CSV
-    stim = _to_float(stim_file, _read_rows(stim_file, _STIMULUS_HEADER), "stimulus")
+    stim_header = _stimulus_header(stim_file)
+    movements = stim_header[1:]
+    stim = _to_float(stim_file, _read_rows(stim_file, stim_header), "stimulus")
     times = stim[:, 0]
     _check_times(stim_file, times)
     reference = stim_file
@@ -358,10 +385,10 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     movement = np.empty(len(phase_rows), dtype=np.int64)
     for i, row in enumerate(phase_rows):
         cell = row[2].strip()
-        if not (cell.isdigit() and int(cell) < len(MOVEMENTS)):
+        if not (cell.isdigit() and int(cell) < len(movements)):
             raise ValueError(
                 f"{phase_file}: line {i + 2}: movement must be an integer in "
-                f"0..{len(MOVEMENTS) - 1}; found {cell!r}"
+                f"0..{len(movements) - 1}; found {cell!r}"
             )
         movement[i] = int(cell)
     levels = stim[:, 1:]
@@ -380,4 +407,5 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
         movement=movement,
         participant=participant,
         rate_hz=rate_hz,
+        movements=movements,
     )
