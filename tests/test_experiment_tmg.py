@@ -147,3 +147,19 @@ def test_run_uses_the_given_simulator_parameters() -> None:
     assert "changed from the defaults" not in tmg.describe(default)
     assert '{"noise_counts": 200.0}' in tmg.describe(noisy)
     assert noisy.rmse("RR")[0] > default.rmse("RR")[0]
+
+
+def test_activation_rmse_is_the_lag_of_participant_and_filter(
+    result: tmg.TmgResult,
+) -> None:
+    rec = tmg.simulate_participant(0, rate_hz=20.0, random_state=0)
+    default = tmg.activation_rmse(rec)
+    prompt = tmg.TMGParameters(lag_s=0.0, response_tau_s=0.0)
+    rec0 = tmg.simulate_participant(0, rate_hz=20.0, random_state=0, parameters=prompt)
+    no_lag = tmg.activation_rmse(rec0, prompt)
+    # Only the 1 Hz filter remains: smaller, but not zero.
+    assert 0.0 < no_lag < default < 0.25
+    assert len(result.activation_rmse) == result.n_participants
+    assert "Reference: the participants' own activation" in tmg.describe(result)
+    # The decoders cannot beat the activation by much: they see only its frames.
+    assert result.rmse("TME").mean() > 0.9 * np.mean(result.activation_rmse)

@@ -84,6 +84,7 @@ __all__ = [
     "Recording",
     "TMGParameters",
     "cycle_profile",
+    "lowpass",
     "participant_activation",
     "preprocess",
     "simulate_participant",
@@ -992,6 +993,52 @@ def simulate_study(
     ]
 
 
+def lowpass(
+    x: NDArray[np.float64], rate_hz: float, cutoff_hz: float = 1.0
+) -> NDArray[np.float64]:
+    """The pipeline's filter: a causal first-order Butterworth low-pass along axis 0.
+
+    ``scipy.signal.butter(1, cutoff_hz, fs=rate_hz)`` applied with
+    ``scipy.signal.lfilter``, its state starting at the steady state of ``x[0]``
+    (a constant signal passes unchanged). ``tme.control`` runs the same filter
+    online.
+
+    Parameters
+    ----------
+    x : ndarray of shape (n, ...)
+        Samples in time order.
+    rate_hz : float
+        Sampling rate (Hz).
+    cutoff_hz : float, default=1.0
+        Cut-off frequency (Hz), in (0, rate_hz / 2).
+
+    Returns
+    -------
+    ndarray of the shape of ``x``
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from tme.datasets.tmg import lowpass
+    >>> y = lowpass(np.r_[np.zeros(5), np.ones(200)], rate_hz=20.0)
+    >>> float(y[4]), bool(0.1 < y[5] < 0.2), round(float(y[-1]), 6)
+    (0.0, True, 1.0)
+    """
+    x = np.asarray(x, dtype=np.float64)
+    nyquist = rate_hz / 2
+    if not (0 < cutoff_hz < nyquist):
+        raise ValueError(
+            f"cutoff_hz must be in (0, {nyquist}) at rate {rate_hz} Hz; "
+            f"found {cutoff_hz!r}"
+        )
+    b, a = signal.butter(1, cutoff_hz, btype="low", fs=rate_hz)
+    if not len(x):
+        return x.copy()
+    zi = signal.lfilter_zi(b, a).reshape((-1,) + (1,) * (x.ndim - 1)) * x[0][None]
+    y, _ = signal.lfilter(b, a, x, axis=0, zi=zi)
+    return y
+
+
 def preprocess(
     recording: Recording,
     cutoff_hz: float | None = 1.0,
@@ -1031,16 +1078,7 @@ def preprocess(
     """
     x = recording.frames.reshape(len(recording), -1)
     if cutoff_hz is not None:
-        nyquist = recording.rate_hz / 2
-        if not (0 < cutoff_hz < nyquist):
-            raise ValueError(
-                f"cutoff_hz must be in (0, {nyquist}) at rate {recording.rate_hz} Hz; "
-                f"found {cutoff_hz!r}"
-            )
-        b, a = signal.butter(1, cutoff_hz, btype="low", fs=recording.rate_hz)
-        if len(x):
-            zi = signal.lfilter_zi(b, a)[:, None] * x[0][None, :]
-            x, _ = signal.lfilter(b, a, x, axis=0, zi=zi)
+        x = lowpass(x, recording.rate_hz, cutoff_hz)
     else:
         x = x.copy()
     if center and len(x):

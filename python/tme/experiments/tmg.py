@@ -81,7 +81,11 @@ from ..datasets.tmg import (
     CYCLE_S,
     MOVEMENTS,
     N_REPETITIONS,
+    OFFLINE_PROTOCOL,
+    Recording,
     TMGParameters,
+    lowpass,
+    participant_activation,
     simulate_participant,
     train_test_split,
 )
@@ -185,6 +189,11 @@ class TmgResult:
     first_participant : dict
         ``"Y_test"`` (n_test, 6), ``"predictions"`` (method -> (n_test, 6)) and
         ``"rate_hz"`` of participant 0, for :func:`plot_predictions`.
+    activation_rmse : list of float
+        Per participant: RMSE, on the test samples, between the stimulus and the
+        participant's own activation low-passed like the frames
+        (:func:`activation_rmse`): what a method that recovered the activation
+        exactly would score.
     participant_times : list of float
         Seconds per participant (simulation, split, every method).
     total_time : float
@@ -205,6 +214,7 @@ class TmgResult:
     parameters: TMGParameters = field(default_factory=TMGParameters)
     fits: list[MethodFit] = field(default_factory=list)
     first_participant: dict[str, Any] = field(default_factory=dict, repr=False)
+    activation_rmse: list[float] = field(default_factory=list)
     participant_times: list[float] = field(default_factory=list)
     total_time: float = 0.0
 
@@ -421,6 +431,44 @@ def _fit_method(
 # ------------------------------------------------------------------------- run
 
 
+def activation_rmse(
+    recording: Recording, parameters: TMGParameters | None = None
+) -> float:
+    """RMSE on the test samples (transitions) between the stimulus and the
+    participant's own activation, low-passed like the frames.
+
+    The participant follows the stimulus with a lag and a first-order response
+    (:func:`tme.datasets.tmg.participant_activation`), and the 1 Hz low-pass of the
+    pipeline delays the frames further. A method that recovered the low-passed
+    activation exactly from the frames would score this RMSE against the stimulus.
+
+    Parameters
+    ----------
+    recording : Recording
+        A simulated recording of the offline protocol.
+    parameters : TMGParameters, optional
+        The simulator parameters it was made with.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> from tme.datasets.tmg import simulate_participant
+    >>> from tme.experiments.tmg import activation_rmse
+    >>> rec = simulate_participant(0, rate_hz=20.0, random_state=0)
+    >>> round(activation_rmse(rec), 3)
+    0.065
+    """
+    act = participant_activation(
+        OFFLINE_PROTOCOL, recording.timestamps, recording.rate_hz, parameters
+    )
+    test = recording.phase == "transition"
+    filtered = lowpass(act, recording.rate_hz)
+    return _rmse(filtered[test], recording.stimulus[test])
+
+
 def run_tmg(
     n_participants: int = 9,
     methods: Sequence[str] = METHODS,
@@ -568,6 +616,7 @@ def run_tmg(
                 "predictions": preds,
                 "rate_hz": float(rate_hz),
             }
+        result.activation_rmse.append(activation_rmse(rec, result.parameters))
         result.participant_times.append(time.perf_counter() - t_part)
     result.total_time = time.perf_counter() - t_start
     return result
@@ -670,6 +719,11 @@ def describe(result: TmgResult) -> str:
             f"seed {result.random_state}; train on rest and full activation, test "
             "on the transitions; frames low-passed (1 Hz), centred and divided by "
             f"their training std.{params}",
+            "Reference: the participants' own activation, low-passed like the "
+            "frames, is at RMSE "
+            f"{_mean_std(np.asarray(result.activation_rmse))} from the "
+            "stimulus on the test samples (the lag of the participant and of the "
+            "filter); a method that recovered it exactly would score this.",
             f"Hyperparameters by GroupKFold({result.cv_folds}) by {unit} (negative "
             f"RMSE): RR alpha in {list(result.rr_alphas)}, ME alpha in "
             f"{list(result.me_alphas)}, TRR rank in {list(result.trr_ranks)}, TME "
