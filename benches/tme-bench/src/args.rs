@@ -5,6 +5,7 @@ use std::path::PathBuf;
 pub const USAGE: &str = "\
 usage: tme-bench (--model FILE | --synthetic I0xI1x... [--experts K] [--outputs D_OUT]
                   [--rank R] [--gate-rank R_G]) [--calls N] [--seed S] [--json]
+       tme-bench control [--help] ...   (the control loop; see `tme-bench control --help`)
 
   --model FILE        benchmark a model file (tme, trr or tlr, format v1)
   --synthetic SHAPE   benchmark a random tme model on inputs of this shape, e.g. 8x40
@@ -42,10 +43,138 @@ pub struct Args {
     pub json: bool,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Command {
     Run(Args),
     Help,
+    /// `tme-bench control ...`: the control-loop benchmark.
+    Control(ControlArgs),
+    ControlHelp,
+}
+
+pub const CONTROL_USAGE: &str = "\
+usage: tme-bench control [--model FILE] [--config FILE] [--frames FILE] [--rate HZ]
+                         [--steps N] [--spin-us US] [--invalid-every N] [--seed S] [--json]
+
+Runs tme_core::control::Controller::step (filter + predict + map) in a loop and reports
+the per-step latency and, when paced, the missed deadlines.
+
+  --model FILE        a model file (default: a synthetic tme model, 8x40 inputs, K = 6,
+                      D_out = 6, rank 2, as `--synthetic 8x40`)
+  --config FILE       a control configuration (JSON; default: a built-in one for the
+                      synthetic model's outputs 0-3, 1 Hz filter, holding on)
+  --frames FILE       frames as raw little-endian f64, n x n_inputs (numpy's tofile),
+                      cycled; default: a synthetic stream (slow sinusoids + noise around
+                      the model's input mean)
+  --rate HZ           pace the loop at HZ with absolute deadlines (default: the
+                      configuration's rate_hz, 1000 for the built-in one); 0 = unpaced
+  --steps N           timed steps (default 1000000)
+  --spin-us US        sleep until US microseconds before each release, then spin
+                      (default 200)
+  --invalid-every N   make every N-th frame invalid (a NaN), to time the safe path
+                      (default 0: none)
+  --seed S            seed of the synthetic model and stream (default 1)
+  --json              print one JSON document instead of the text report
+  --help              print this help";
+
+/// What `tme-bench control` runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlArgs {
+    pub model: Option<PathBuf>,
+    pub config: Option<PathBuf>,
+    pub frames: Option<PathBuf>,
+    /// `None`: the configuration's rate; `Some(0.0)`: unpaced.
+    pub rate_hz: Option<f64>,
+    pub steps: usize,
+    pub spin_us: u64,
+    pub invalid_every: usize,
+    pub seed: u64,
+    pub json: bool,
+}
+
+pub const DEFAULT_CONTROL_STEPS: usize = 1_000_000;
+const DEFAULT_SPIN_US: u64 = 200;
+
+/// `--flag=value` as (`--flag`, Some(value)); anything else as (arg, None).
+fn split_flag(arg: &str) -> (String, Option<String>) {
+    match arg.split_once('=') {
+        Some((f, v)) if f.starts_with("--") => (f.to_string(), Some(v.to_string())),
+        _ => (arg.to_string(), None),
+    }
+}
+
+/// Parses the arguments after `control`.
+fn parse_control(args: impl IntoIterator<Item = String>) -> Result<Command, String> {
+    let mut a = ControlArgs {
+        model: None,
+        config: None,
+        frames: None,
+        rate_hz: None,
+        steps: DEFAULT_CONTROL_STEPS,
+        spin_us: DEFAULT_SPIN_US,
+        invalid_every: 0,
+        seed: 1,
+        json: false,
+    };
+    let mut seen: Vec<String> = Vec::new();
+    let mut it = args.into_iter();
+    while let Some(arg) = it.next() {
+        let (flag, inline) = split_flag(&arg);
+        match flag.as_str() {
+            "--help" | "-h" => return Ok(Command::ControlHelp),
+            "--json" => {
+                if inline.is_some() {
+                    return Err("--json takes no value".into());
+                }
+                a.json = true;
+                continue;
+            }
+            "--model" | "--config" | "--frames" | "--rate" | "--steps" | "--spin-us"
+            | "--invalid-every" | "--seed" => {}
+            other if other.starts_with('-') => {
+                return Err(format!("unknown option `{other}` (see control --help)"))
+            }
+            other => {
+                return Err(format!(
+                    "unexpected argument `{other}` (see control --help)"
+                ))
+            }
+        }
+        if seen.contains(&flag) {
+            return Err(format!("{flag} given twice"));
+        }
+        seen.push(flag.clone());
+        let value = match inline {
+            Some(v) => v,
+            None => it
+                .next()
+                .ok_or_else(|| format!("{flag}: missing value (see control --help)"))?,
+        };
+        let integer = |min: u64| match value.parse::<u64>() {
+            Ok(n) if n >= min => Ok(n),
+            _ => Err(format!(
+                "{flag}: expected an integer >= {min}, found `{value}`"
+            )),
+        };
+        match flag.as_str() {
+            "--model" => a.model = Some(PathBuf::from(&value)),
+            "--config" => a.config = Some(PathBuf::from(&value)),
+            "--frames" => a.frames = Some(PathBuf::from(&value)),
+            "--rate" => match value.parse::<f64>() {
+                Ok(r) if r.is_finite() && r >= 0.0 => a.rate_hz = Some(r),
+                _ => {
+                    return Err(format!(
+                        "--rate: expected a frequency in Hz >= 0 (0: unpaced), found `{value}`"
+                    ))
+                }
+            },
+            "--steps" => a.steps = integer(1)? as usize,
+            "--spin-us" => a.spin_us = integer(0)?,
+            "--invalid-every" => a.invalid_every = integer(0)? as usize,
+            _ => a.seed = integer(0)?,
+        }
+    }
+    Ok(Command::Control(a))
 }
 
 const DEFAULT_CALLS: usize = 200_000;
@@ -76,6 +205,11 @@ fn parse_shape(value: &str) -> Result<Vec<usize>, String> {
 
 /// Parses the arguments after the program name.
 pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Command, String> {
+    let mut args = args.into_iter().peekable();
+    if args.peek().map(String::as_str) == Some("control") {
+        args.next();
+        return parse_control(args);
+    }
     let mut model: Option<PathBuf> = None;
     let mut shape: Option<Vec<usize>> = None;
     let mut experts = None;
@@ -86,12 +220,9 @@ pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Command, String> 
     let mut seed = None;
     let mut json = false;
 
-    let mut it = args.into_iter();
+    let mut it = args;
     while let Some(arg) = it.next() {
-        let (flag, inline) = match arg.split_once('=') {
-            Some((f, v)) if f.starts_with("--") => (f.to_string(), Some(v.to_string())),
-            _ => (arg.clone(), None),
-        };
+        let (flag, inline) = split_flag(&arg);
         match flag.as_str() {
             "--help" | "-h" => return Ok(Command::Help),
             "--json" => {
@@ -193,7 +324,75 @@ mod tests {
     fn run(args: &[&str]) -> Result<Args, String> {
         match parse(args.iter().map(|s| s.to_string()))? {
             Command::Run(a) => Ok(a),
-            Command::Help => Err("help".into()),
+            _ => Err("not a run".into()),
+        }
+    }
+
+    fn control(args: &[&str]) -> Result<ControlArgs, String> {
+        let mut all = vec!["control".to_string()];
+        all.extend(args.iter().map(|s| s.to_string()));
+        match parse(all)? {
+            Command::Control(a) => Ok(a),
+            _ => Err("not control".into()),
+        }
+    }
+
+    #[test]
+    fn control_defaults_and_options() {
+        let a = control(&[]).unwrap();
+        assert_eq!(
+            (a.model, a.config, a.frames, a.rate_hz),
+            (None, None, None, None)
+        );
+        assert_eq!(
+            (a.steps, a.spin_us, a.invalid_every, a.seed, a.json),
+            (1_000_000, 200, 0, 1, false)
+        );
+        let a = control(&[
+            "--model",
+            "m.tme",
+            "--config=c.json",
+            "--frames",
+            "f.bin",
+            "--rate",
+            "0",
+            "--steps",
+            "10",
+            "--spin-us",
+            "0",
+            "--invalid-every",
+            "7",
+            "--seed",
+            "3",
+            "--json",
+        ])
+        .unwrap();
+        assert_eq!(a.model, Some("m.tme".into()));
+        assert_eq!(a.config, Some("c.json".into()));
+        assert_eq!(a.frames, Some("f.bin".into()));
+        assert_eq!(a.rate_hz, Some(0.0));
+        assert_eq!(
+            (a.steps, a.spin_us, a.invalid_every, a.seed, a.json),
+            (10, 0, 7, 3, true)
+        );
+        assert_eq!(
+            parse(["control".to_string(), "--help".to_string()]),
+            Ok(Command::ControlHelp)
+        );
+        for bad in [
+            &["--rate", "-1"][..],
+            &["--rate", "inf"],
+            &["--rate", "fast"],
+            &["--steps", "0"],
+            &["--steps", "1.5"],
+            &["--spin-us", "-2"],
+            &["--steps", "3", "--steps", "4"],
+            &["--synthetic", "8x40"],
+            &["extra"],
+            &["--model"],
+            &["--json=1"],
+        ] {
+            assert!(control(bad).is_err(), "{bad:?}");
         }
     }
 

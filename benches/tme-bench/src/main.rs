@@ -2,10 +2,12 @@
 //! as a fraction of this machine's dense matrix-multiply rate (faer, one thread).
 //!
 //! `cargo run --release -p tme-bench -- --synthetic 8x40 --experts 6 --outputs 6 --rank 2`
-//! or `... -- --model FILE`; `--help` lists the options. See README.md for what each
-//! figure means.
+//! or `... -- --model FILE`; `--help` lists the options. `tme-bench control ...` times
+//! the control loop instead (`control.rs`). See README.md for what each figure means.
 
+mod alloc_count;
 mod args;
+mod control;
 mod machine;
 mod measure;
 mod report;
@@ -19,6 +21,9 @@ use std::time::{Duration, Instant};
 use tme_core::{Model, ModelKind, Parallelism, Predictor};
 
 use args::{Args, Command, Source};
+
+#[global_allocator]
+static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
 use measure::{Latency, Repeated};
 use synth::Rng;
 
@@ -104,6 +109,22 @@ fn run() -> Result<(), String> {
             println!("{}", args::USAGE);
             return Ok(());
         }
+        Command::ControlHelp => {
+            println!("{}", args::CONTROL_USAGE);
+            return Ok(());
+        }
+        Command::Control(args) => {
+            let results = control::run(&args, command)?;
+            let text = if args.json {
+                control::json(&results)
+            } else {
+                control::text(&results)
+            };
+            return std::io::stdout()
+                .lock()
+                .write_all(text.as_bytes())
+                .map_err(|e| format!("cannot write the report to stdout: {e}"));
+        }
         Command::Run(args) => args,
     };
     let results = bench(&args, command)?;
@@ -118,8 +139,9 @@ fn run() -> Result<(), String> {
         .map_err(|e| format!("cannot write the report to stdout: {e}"))
 }
 
-fn load(args: &Args) -> Result<(Model, ModelInfo), String> {
-    match &args.source {
+/// The model of a run: a file, or a synthetic model made from `seed`.
+pub fn load(source: &Source, seed: u64) -> Result<(Model, ModelInfo), String> {
+    match source {
         Source::File(path) => {
             let file_bytes = std::fs::metadata(path)
                 .map(|m| m.len() as usize)
@@ -134,12 +156,12 @@ fn load(args: &Args) -> Result<(Model, ModelInfo), String> {
             Ok((model, info))
         }
         Source::Synthetic(spec) => {
-            let bytes = synth::model_bytes(spec, args.seed)?;
+            let bytes = synth::model_bytes(spec, seed)?;
             let t0 = Instant::now();
             let model = Model::from_bytes(&bytes)
                 .map_err(|e| format!("tme-core refused the synthetic model: {e}"))?;
             let info = ModelInfo {
-                origin: format!("synthetic (seed {})", args.seed),
+                origin: format!("synthetic (seed {seed})"),
                 file_bytes: bytes.len(),
                 load_seconds: t0.elapsed().as_secs_f64(),
             };
@@ -163,7 +185,7 @@ fn samples(model: &Model, rows: usize, rng: &mut Rng) -> Vec<f64> {
 }
 
 fn bench(args: &Args, command: Vec<String>) -> Result<Results, String> {
-    let (model, info) = load(args)?;
+    let (model, info) = load(&args.source, args.seed)?;
     let model = Arc::new(model);
     let mut predictor = Predictor::new(Arc::clone(&model));
     let kernel = predictor.kernel().name();

@@ -23,6 +23,15 @@ pub struct Latency {
 }
 
 impl Latency {
+    /// From per-call times in ns (any order); `None` when there are none.
+    pub fn from_samples(mut ns: Vec<u64>) -> Option<Latency> {
+        if ns.is_empty() {
+            return None;
+        }
+        ns.sort_unstable();
+        Some(Latency { sorted: ns })
+    }
+
     /// Nearest-rank percentile: the smallest time that at least `q` of the calls did not exceed.
     pub fn quantile(&self, q: f64) -> u64 {
         let n = self.sorted.len();

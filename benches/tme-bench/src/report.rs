@@ -18,14 +18,14 @@ fn shell_quote(arg: &str) -> String {
     }
 }
 
-fn command_line(args: &[String]) -> String {
+pub(crate) fn command_line(args: &[String]) -> String {
     args.iter()
         .map(|a| shell_quote(a))
         .collect::<Vec<_>>()
         .join(" ")
 }
 
-fn cargo_equivalent(args: &[String]) -> String {
+pub(crate) fn cargo_equivalent(args: &[String]) -> String {
     let mut s = "cargo run --release -p tme-bench --".to_string();
     for a in args.iter().skip(1) {
         s.push(' ');
@@ -266,7 +266,7 @@ pub fn text(r: &Results) -> String {
     o
 }
 
-fn latency_json(l: &Latency) -> Value {
+pub(crate) fn latency_json(l: &Latency) -> Value {
     json!({
         "calls": l.calls(),
         "p50_ns": l.quantile(0.5),

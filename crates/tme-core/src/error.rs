@@ -12,13 +12,16 @@ use crate::model::ModelKind;
 /// Match on the variant to tell a missing file ([`Error::Io`], with the
 /// [`std::io::ErrorKind`] kept in [`Error::io_kind`]) from a malformed file
 /// ([`Error::Format`], with a [`FormatErrorKind`]) from a caller's mistake
-/// ([`Error::Shape`], [`Error::NonFinite`], [`Error::Unsupported`]).
+/// ([`Error::Shape`], [`Error::NonFinite`], [`Error::Unsupported`]) from a bad control
+/// configuration ([`Error::Config`]).
 #[derive(Debug)]
 #[non_exhaustive]
 pub enum Error {
-    /// The model file could not be read (missing, no permission, ...).
+    /// A file could not be read (missing, no permission, ...): a model file given to
+    /// [`Model::load`](crate::Model::load) or a control configuration given to
+    /// [`ControlConfig::load`](crate::control::ControlConfig::load).
     Io {
-        /// The path that was given to [`Model::load`](crate::Model::load).
+        /// The path that was given.
         path: PathBuf,
         /// The underlying I/O error; its [`kind`](std::io::Error::kind) is kept.
         source: io::Error,
@@ -59,6 +62,20 @@ pub enum Error {
         kind: ModelKind,
         /// Why it is not available.
         reason: &'static str,
+    },
+    /// A control configuration (see [`control`](crate::control)) is not valid JSON, lacks
+    /// a key, has an unknown key, a value of the wrong type or out of its range, or does
+    /// not fit the model it is used with. Also returned by the constructors of
+    /// [`LowPass`](crate::control::LowPass) for out-of-range arguments.
+    Config {
+        /// The key as a dotted path into the document (`arm.forward.gain`), or the
+        /// argument name for a constructor (`cutoff_hz`); empty for the document as a
+        /// whole (a JSON syntax error, a document that is not an object).
+        key: String,
+        /// What the key must hold, e.g. `a finite number >= 0`.
+        expected: String,
+        /// What was found, e.g. `-0.5` or `the string "fast"`.
+        found: String,
     },
 }
 
@@ -110,6 +127,18 @@ impl Error {
         })
     }
 
+    pub(crate) fn config(
+        key: impl Into<String>,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Error {
+        Error::Config {
+            key: key.into(),
+            expected: expected.into(),
+            found: found.into(),
+        }
+    }
+
     pub(crate) fn shape(argument: &'static str, expected: usize, found: usize) -> Error {
         Error::Shape {
             argument,
@@ -123,7 +152,7 @@ impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Error::Io { path, source } => {
-                write!(f, "cannot read model file `{}`: {source}", path.display())
+                write!(f, "cannot read `{}`: {source}", path.display())
             }
             Error::Format(e) => write!(f, "invalid model file: {e}"),
             Error::Shape {
@@ -152,6 +181,23 @@ impl fmt::Display for Error {
                 f,
                 "{operation} is not available for a {kind} model: {reason}"
             ),
+            Error::Config {
+                key,
+                expected,
+                found,
+            } => {
+                if key.is_empty() {
+                    write!(
+                        f,
+                        "control configuration: expected {expected}, found {found}"
+                    )
+                } else {
+                    write!(
+                        f,
+                        "control configuration `{key}`: expected {expected}, found {found}"
+                    )
+                }
+            }
         }
     }
 }
@@ -270,6 +316,20 @@ mod tests {
             found: 321,
         };
         assert!(e.to_string().contains("multiple of 320"));
+    }
+
+    #[test]
+    fn config_message_names_key_expected_and_found() {
+        let e = Error::config("arm.forward.gain", "a finite number >= 0", "-1");
+        assert_eq!(
+            e.to_string(),
+            "control configuration `arm.forward.gain`: expected a finite number >= 0, found -1"
+        );
+        let e = Error::config("", "a JSON object", "an array");
+        assert_eq!(
+            e.to_string(),
+            "control configuration: expected a JSON object, found an array"
+        );
     }
 
     #[test]

@@ -85,12 +85,17 @@
 //!
 //! # Modules
 //!
+//! The [`control`] module runs the predictor inside a control loop: an online input
+//! filter, the mapping of activations to robot commands with holding assistance, and
+//! one allocation-free step that never stops on bad input.
+//!
 //! The [`naive`] module evaluates a model straight from its CP factors; it is the
 //! oracle the fast paths are tested against.
 
 #![deny(missing_docs)]
 #![deny(unsafe_op_in_unsafe_fn)]
 
+pub mod control;
 mod error;
 mod format;
 mod kernel;
@@ -122,5 +127,6 @@ mod tests {
         assert_send_sync::<super::Model>();
         assert_send_sync::<super::Predictor>();
         assert_send_sync::<super::Error>();
+        assert_send_sync::<super::control::Controller>();
     }
 }

@@ -1,5 +1,5 @@
-//! A counting global allocator proves that prediction allocates nothing after the
-//! predictor is built, and that a hostile file cannot make loading allocate much.
+//! A counting global allocator proves that prediction and the control step allocate
+//! nothing after construction, and that a hostile file cannot make loading allocate much.
 
 mod common;
 
@@ -7,6 +7,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use common::{model_file, Rng, Spec};
+use tme_core::control::{CommandMapper, ControlConfig, Controller, LowPass};
 use tme_core::{Kernel, Model, Predictor};
 
 /// Wraps the system allocator and counts, per thread (the test harness runs tests on
@@ -147,4 +148,91 @@ fn hostile_dimensions_do_not_allocate_much() {
     let peak = PEAK.with(Cell::get) - start;
     assert!(peak < 1 << 20, "{peak}");
     drop(model);
+}
+
+/// Every path of `Controller::step` (valid frames, wrong lengths, NaN/Inf, a failed
+/// prediction, filter on and off) and of `LowPass::step` and `CommandMapper::step`,
+/// many times over: no allocation.
+#[test]
+fn control_steps_do_not_allocate() {
+    const STEPS: usize = 5_000;
+    const ROUNDS: u64 = STEPS as u64 / 100;
+    let spec = Spec {
+        input_shape: vec![8, 40],
+        n_experts: 6,
+        n_outputs: 6,
+        expert_ranks: vec![2; 6],
+        ..Spec::small_tme()
+    };
+    let model = Model::from_bytes(&model_file(&spec).to_bytes()).unwrap();
+    let text = |filter: &str, scale: f64| {
+        format!(
+            r#"{{"rate_hz": 1000, "filter": {filter}, "input_scale": {scale},
+                "arm": {{"forward": {{"output": 0, "threshold": 0.2, "gain": 0.5}},
+                        "backward": {{"output": 1, "threshold": 0.2, "gain": 0.5}},
+                        "max_velocity": 0.25}},
+                "hand": {{"close": {{"output": 2, "threshold": 0.2, "gain": 10}},
+                         "open": {{"output": 3, "threshold": 0.2, "gain": 10}},
+                         "max_rate": 20}},
+                "holding": {{"enabled": true, "release_threshold": 0.3}}}}"#
+        )
+    };
+    let mut rng = Rng::new(3);
+    let frames: Vec<Vec<f64>> = (0..64).map(|_| rng.vec(320)).collect();
+    let mut nan = frames[0].clone();
+    nan[100] = f64::NAN;
+    let mut inf = frames[1].clone();
+    inf[0] = f64::INFINITY;
+    // with input_scale 1e300, a frame of 1e10 overflows in the model input
+    let overflow = vec![1e10; 320];
+    let (huge, minus) = (vec![f64::MAX; 320], vec![-f64::MAX; 320]);
+    for (config, filtered) in [
+        (text(r#"{"cutoff_hz": 5}"#, 1e300), true),
+        (text("null", 1e300), false),
+    ] {
+        let config = ControlConfig::from_json(&config).unwrap();
+        let mut controller = Controller::new(model.clone(), config).unwrap();
+        // A controller whose filter sees frames that overflow it (a valid frame enters
+        // the filter state, so this one stays spoiled: every step fails).
+        let mut spoiled = controller.clone();
+        let mut filter = LowPass::new(320, 5.0, 1000.0).unwrap();
+        let mut mapper = CommandMapper::new(&config).unwrap();
+        let mut y = vec![0.0; 320];
+        let small: Vec<Vec<f64>> = frames
+            .iter()
+            .map(|f| f.iter().map(|v| v * 1e-300).collect())
+            .collect();
+        let before = allocations();
+        let mut contact = false;
+        for i in 0..STEPS {
+            let cmd = controller.step(&small[i % small.len()], contact);
+            contact = cmd.hand_posture > 0.5;
+            match i % 100 {
+                0 => assert!(!controller.step(&nan, contact).valid),
+                1 => assert!(!controller.step(&inf, contact).valid),
+                2 => assert!(!controller.step(&small[0][..319], contact).valid),
+                3 => assert!(!controller.step(&[], contact).valid),
+                // a model input that overflows (without a filter: with one, this
+                // valid frame would stay in its state for thousands of steps)
+                4 if !filtered => assert!(!controller.step(&overflow, contact).valid),
+                5 => {
+                    spoiled.step(&huge, contact);
+                    assert!(!spoiled.step(&minus, contact).valid);
+                }
+                _ => {}
+            }
+            filter.step(&frames[i % frames.len()], &mut y).unwrap();
+            assert!(filter.step(&nan, &mut y).is_err());
+            mapper.step(controller.activations(), contact);
+            mapper.step(&y[..3], contact);
+        }
+        let during = allocations() - before;
+        assert_eq!(during, 0, "{during} allocations in {STEPS} control steps");
+        let stats = controller.stats();
+        assert_eq!(stats.invalid_inputs, 4 * ROUNDS);
+        let overflows = if filtered { 0 } else { ROUNDS };
+        assert_eq!(stats.failed_predictions, overflows);
+        assert_eq!(stats.steps, STEPS as u64 + 4 * ROUNDS + overflows);
+        assert!(spoiled.stats().failed_predictions >= ROUNDS);
+    }
 }

@@ -1,0 +1,228 @@
+//! One control step, filter -> predictor -> mapper, on buffers allocated at construction,
+//! with bad frames and failed predictions turned into safe commands and counted.
+
+use std::sync::Arc;
+
+use crate::error::Error;
+use crate::model::Model;
+use crate::predict::Predictor;
+
+use super::config::ControlConfig;
+use super::filter::LowPass;
+use super::mapper::{Command, CommandMapper};
+use super::scale_into;
+
+/// What a [`Controller`] has seen since it was built or reset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ControlStats {
+    /// Calls of [`Controller::step`].
+    pub steps: u64,
+    /// Frames refused: wrong length, or a NaN or infinite value.
+    pub invalid_inputs: u64,
+    /// Valid frames whose filtering or prediction failed (a result out of the
+    /// floating-point range) or whose activations could not be mapped.
+    pub failed_predictions: u64,
+}
+
+/// The whole control loop body: [`LowPass`] filter (optional), input scale,
+/// [`Predictor`], [`CommandMapper`], in one allocation-free
+/// [`step`](Controller::step).
+///
+/// ```
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// # use safetensors::{serialize, tensor::TensorView, Dtype};
+/// # let le = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+/// # // trr, 4 inputs, 4 outputs: y_j = x_j (identity weights)
+/// # let (bias, f0) = (le(&[0.0; 4]), le(&[1.,0.,0.,0., 0.,1.,0.,0., 0.,0.,1.,0., 0.,0.,0.,1.]));
+/// # let tensors = vec![
+/// #     ("expert.0.bias", TensorView::new(Dtype::F64, vec![4], &bias)?),
+/// #     ("expert.0.factor.0", TensorView::new(Dtype::F64, vec![4, 1, 4], &f0)?),
+/// # ];
+/// # let meta = [("format", "tme"), ("format_version", "1"), ("model", "trr"),
+/// #     ("input_shape", "[4]"), ("n_experts", "1"), ("n_outputs", "4")]
+/// #     .map(|(k, v)| (k.to_string(), v.to_string())).into_iter().collect();
+/// # let model = tme_core::Model::from_bytes(&serialize(tensors, Some(meta))?)?;
+/// use tme_core::control::{ControlConfig, Controller};
+/// let config = ControlConfig::from_json(r#"{
+///     "rate_hz": 1000.0,
+///     "filter": {"cutoff_hz": 5.0},
+///     "arm": {"forward":  {"output": 0, "threshold": 0.2, "gain": 0.5},
+///             "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
+///             "max_velocity": 0.25},
+///     "hand": {"close": {"output": 2, "threshold": 0.2, "gain": 1.5},
+///              "open":  {"output": 3, "threshold": 0.2, "gain": 1.5},
+///              "max_rate": 1.0}
+/// }"#)?;
+/// let mut controller = Controller::new(model, config)?;
+/// let cmd = controller.step(&[0.6, 0.0, 0.0, 0.0], false);
+/// assert!(cmd.valid && (cmd.arm_velocity - 0.2).abs() < 1e-12);
+/// // A bad frame: the safe command, counted; the loop goes on.
+/// let cmd = controller.step(&[f64::NAN, 0.0, 0.0, 0.0], false);
+/// assert!(!cmd.valid && cmd.arm_velocity == 0.0);
+/// assert_eq!(controller.stats().invalid_inputs, 1);
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug, Clone)]
+pub struct Controller {
+    config: ControlConfig,
+    predictor: Predictor,
+    filter: Option<LowPass>,
+    mapper: CommandMapper,
+    /// The model's input: the filtered, scaled frame.
+    input: Vec<f64>,
+    activations: Vec<f64>,
+    stats: ControlStats,
+}
+
+impl Controller {
+    /// A controller for `model` (a [`Model`] or an `Arc<Model>`) and `config`.
+    ///
+    /// An [`Error::Config`] if the configuration is not valid or does not fit the model
+    /// (an output index at or above its n_outputs; a tlr classifier has none).
+    pub fn new(model: impl Into<Arc<Model>>, config: ControlConfig) -> Result<Controller, Error> {
+        Controller::with_predictor(Predictor::new(model), config)
+    }
+
+    /// As [`new`](Controller::new), around an existing predictor (e.g. one running a
+    /// chosen [`Kernel`](crate::Kernel)).
+    pub fn with_predictor(
+        predictor: Predictor,
+        config: ControlConfig,
+    ) -> Result<Controller, Error> {
+        config.validate()?;
+        let model = Arc::clone(predictor.model());
+        config.check_model(&model)?;
+        let mapper = CommandMapper::new(&config)?;
+        let p = model.n_inputs();
+        let filter = match &config.filter {
+            Some(f) => Some(
+                LowPass::new(p, f.cutoff_hz, config.rate_hz).map_err(|e| match e {
+                    Error::Config {
+                        key,
+                        expected,
+                        found,
+                    } if key == "cutoff_hz" => Error::Config {
+                        key: "filter.cutoff_hz".to_string(),
+                        expected,
+                        found,
+                    },
+                    other => other,
+                })?,
+            ),
+            None => None,
+        };
+        Ok(Controller {
+            config,
+            filter,
+            mapper,
+            input: vec![0.0; p],
+            activations: vec![0.0; model.prediction_len()],
+            stats: ControlStats::default(),
+            predictor,
+        })
+    }
+
+    /// One control step: filters `frame` (the sample flattened in C order, length
+    /// n_inputs), scales it, predicts the activations and maps them to a command, given
+    /// whether the hand reports `contact`.
+    ///
+    /// Never allocates, never panics, never fails: a frame of the wrong length or with
+    /// a NaN or infinite value gives the safe command ([`CommandMapper::held`]: zero
+    /// velocity and rate, posture and hold state kept, `valid = false`), counted in
+    /// [`ControlStats::invalid_inputs`], and leaves the filter state untouched; a
+    /// valid frame whose filtering, prediction or mapping fails gives the same command,
+    /// counted in [`ControlStats::failed_predictions`].
+    pub fn step(&mut self, frame: &[f64], contact: bool) -> Command {
+        self.stats.steps += 1;
+        if frame.len() != self.input.len() {
+            self.stats.invalid_inputs += 1;
+            return self.mapper.held();
+        }
+        let scale = self.config.input_scale;
+        let filtered = match &mut self.filter {
+            Some(f) => match f.step_scaled(frame, &mut self.input, scale) {
+                Ok(()) => Ok(()),
+                Err(Error::NonFinite { .. }) => Err(true),
+                Err(_) => Err(false),
+            },
+            None => {
+                if scale_into(frame, &mut self.input, scale) {
+                    Ok(())
+                } else {
+                    Err(true)
+                }
+            }
+        };
+        match filtered {
+            Ok(()) => {}
+            Err(invalid) => {
+                if invalid {
+                    self.stats.invalid_inputs += 1;
+                } else {
+                    self.stats.failed_predictions += 1;
+                }
+                return self.mapper.held();
+            }
+        }
+        if self
+            .predictor
+            .predict(&self.input, &mut self.activations)
+            .is_err()
+        {
+            self.stats.failed_predictions += 1;
+            return self.mapper.held();
+        }
+        let command = self.mapper.step(&self.activations, contact);
+        if !command.valid {
+            self.stats.failed_predictions += 1;
+        }
+        command
+    }
+
+    /// The activations of the last successful prediction (length
+    /// [`Model::prediction_len`]; zeros before the first one). A step that fails
+    /// leaves them as they were.
+    pub fn activations(&self) -> &[f64] {
+        &self.activations
+    }
+
+    /// Steps, invalid inputs and failed predictions since construction or the last
+    /// [`reset`](Controller::reset).
+    pub fn stats(&self) -> ControlStats {
+        self.stats
+    }
+
+    /// Back to the state after construction: filter state forgotten, mapper at its
+    /// initial posture and [`HoldState::Free`](super::HoldState::Free), activations
+    /// zero, statistics zero.
+    pub fn reset(&mut self) {
+        if let Some(f) = &mut self.filter {
+            f.reset();
+        }
+        self.mapper.reset();
+        self.input.fill(0.0);
+        self.activations.fill(0.0);
+        self.stats = ControlStats::default();
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ControlConfig {
+        &self.config
+    }
+
+    /// The model behind the predictor.
+    pub fn model(&self) -> &Arc<Model> {
+        self.predictor.model()
+    }
+
+    /// The command mapper (its hold state and posture).
+    pub fn mapper(&self) -> &CommandMapper {
+        &self.mapper
+    }
+
+    /// The input filter, if the configuration has one.
+    pub fn filter(&self) -> Option<&LowPass> {
+        self.filter.as_ref()
+    }
+}

@@ -1,0 +1,166 @@
+//! Real-time control: the predictor inside a control loop. One
+//! [`Controller::step`] filters a frame ([`LowPass`]), predicts the activations
+//! ([`Predictor`](crate::Predictor)) and maps them to a robot [`Command`]
+//! ([`CommandMapper`]: thresholds, gains, limits, holding assistance), without
+//! allocating, and turns every bad frame or failed prediction into a safe, counted command.
+//!
+//! # Example
+//!
+//! ```
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! # use safetensors::{serialize, tensor::TensorView, Dtype};
+//! # let le = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+//! # let (bias, f0) = (le(&[0.0; 4]), le(&[1.,0.,0.,0., 0.,1.,0.,0., 0.,0.,1.,0., 0.,0.,0.,1.]));
+//! # let tensors = vec![
+//! #     ("expert.0.bias", TensorView::new(Dtype::F64, vec![4], &bias)?),
+//! #     ("expert.0.factor.0", TensorView::new(Dtype::F64, vec![4, 1, 4], &f0)?),
+//! # ];
+//! # let meta = [("format", "tme"), ("format_version", "1"), ("model", "trr"),
+//! #     ("input_shape", "[4]"), ("n_experts", "1"), ("n_outputs", "4")]
+//! #     .map(|(k, v)| (k.to_string(), v.to_string())).into_iter().collect();
+//! # let model_bytes = serialize(tensors, Some(meta))?;
+//! use tme_core::control::{ControlConfig, Controller, HoldState};
+//! use tme_core::Model;
+//!
+//! // A model whose 4 outputs are its 4 inputs, so that the commands are easy to follow.
+//! let model = Model::from_bytes(&model_bytes)?;
+//! let config = ControlConfig::from_json(r#"{
+//!     "rate_hz": 100.0,
+//!     "filter": {"cutoff_hz": 1.0},
+//!     "arm": {
+//!         "forward":  {"output": 0, "threshold": 0.2, "gain": 0.5},
+//!         "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
+//!         "max_velocity": 0.25
+//!     },
+//!     "hand": {
+//!         "close": {"output": 2, "threshold": 0.2, "gain": 1.5},
+//!         "open":  {"output": 3, "threshold": 0.2, "gain": 1.5},
+//!         "max_rate": 1.0
+//!     },
+//!     "holding": {"enabled": true, "release_threshold": 0.3}
+//! }"#)?;
+//! let mut controller = Controller::new(model, config)?;
+//! // Close the hand (output 2 at 1.0) until the fingers report contact.
+//! let mut contact = false;
+//! for _ in 0..200 {
+//!     let cmd = controller.step(&[0.0, 0.0, 1.0, 0.0], contact);
+//!     contact = cmd.hand_posture > 0.5;
+//! }
+//! assert_eq!(controller.mapper().state(), HoldState::Holding);
+//! // Relaxing, or a weak opening command, keeps the grasp.
+//! for _ in 0..200 {
+//!     controller.step(&[0.0, 0.0, 0.0, 0.25], true);
+//! }
+//! assert!(controller.mapper().hand_posture() > 0.5);
+//! assert_eq!(controller.stats().steps, 400);
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! # The configuration
+//!
+//! A JSON document ([`ControlConfig::from_json`], [`ControlConfig::load`]):
+//!
+//! | key | default | valid values |
+//! | --- | --- | --- |
+//! | `rate_hz` | required | finite, > 0 |
+//! | `filter` | `null` (no filter) | `null` or `{"cutoff_hz": c}`, c in (0, rate_hz / 2) |
+//! | `input_scale` | 1 | finite, > 0 |
+//! | `arm.forward`, `arm.backward`, `hand.close`, `hand.open` | required | `{"output": i, "threshold": t, "gain": g}`: i a non-negative integer below the model's n_outputs, the four distinct; t finite; g finite, >= 0 |
+//! | `arm.max_velocity`, `hand.max_rate` | required | finite, > 0 |
+//! | `hand.posture_min`, `hand.posture_max` | 0, 1 | finite, min < max |
+//! | `hand.initial_posture` | `hand.posture_min` | in [min, max] |
+//! | `holding` | `null` (disabled) | `null` or `{"enabled": b, "release_threshold": r}` |
+//! | `holding.enabled` | true | true or false |
+//! | `holding.release_threshold` | `hand.open.threshold` | finite |
+//!
+//! Unknown keys are errors. Every error is an [`Error::Config`](crate::Error::Config)
+//! whose message names the key path, the expected and the found value.
+
+mod config;
+mod controller;
+mod filter;
+mod mapper;
+
+pub use config::{
+    ArmConfig, ChannelConfig, ControlConfig, FilterConfig, HandConfig, HoldingConfig,
+    MAX_CONFIG_BYTES,
+};
+pub use controller::{ControlStats, Controller};
+pub use filter::LowPass;
+pub use mapper::{Command, CommandMapper, HoldState};
+
+/// Whether every value is finite, vectorised: s - s is 0 for finite s and NaN otherwise,
+/// summed in eight independent lanes (a short-circuit loop would not vectorise).
+#[allow(clippy::eq_op)]
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    let mut acc = [0.0f64; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for j in 0..8 {
+            acc[j] += c[j] - c[j];
+        }
+    }
+    for (a, &x) in acc.iter_mut().zip(rest) {
+        *a += x - x;
+    }
+    acc.iter().sum::<f64>() == 0.0
+}
+
+/// Index and value of the first non-finite element, if any.
+pub(crate) fn first_non_finite(v: &[f64]) -> Option<(usize, f64)> {
+    v.iter().copied().enumerate().find(|(_, x)| !x.is_finite())
+}
+
+/// out = scale * x in one pass with the finiteness check of x; false if x is not all
+/// finite (out then holds garbage). The lengths are equal (checked by the caller).
+#[allow(clippy::eq_op)]
+pub(crate) fn scale_into(x: &[f64], out: &mut [f64], scale: f64) -> bool {
+    let mut acc = [0.0f64; 4];
+    let mut xc = x.chunks_exact(4);
+    let mut oc = out.chunks_exact_mut(4);
+    for (xs, os) in (&mut xc).zip(&mut oc) {
+        for j in 0..4 {
+            acc[j] += xs[j] - xs[j];
+            os[j] = scale * xs[j];
+        }
+    }
+    for (&xi, o) in xc.remainder().iter().zip(oc.into_remainder()) {
+        acc[0] += xi - xi;
+        *o = scale * xi;
+    }
+    acc.iter().sum::<f64>() == 0.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finiteness_checks() {
+        for n in [0usize, 1, 3, 4, 7, 8, 9, 17, 320] {
+            let mut v: Vec<f64> = (0..n).map(|i| i as f64 - 3.5).collect();
+            assert!(all_finite(&v));
+            assert_eq!(first_non_finite(&v), None);
+            let mut out = vec![0.0; n];
+            assert!(scale_into(&v, &mut out, 2.0));
+            assert!(out.iter().zip(&v).all(|(o, x)| *o == 2.0 * x));
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for at in [0, n / 2, n.saturating_sub(1)] {
+                    if n == 0 {
+                        continue;
+                    }
+                    let keep = v[at];
+                    v[at] = bad;
+                    assert!(!all_finite(&v), "{n} {at} {bad}");
+                    assert!(!scale_into(&v, &mut out, 2.0), "{n} {at} {bad}");
+                    let (i, x) = first_non_finite(&v).unwrap();
+                    assert!(i <= at && !x.is_finite());
+                    v[at] = keep;
+                }
+            }
+        }
+        assert!(all_finite(&[f64::MAX, -f64::MAX]));
+    }
+}
