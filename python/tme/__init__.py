@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 from . import io, tensor
 from .exceptions import (
     CollapsedExpertWarning,
+    ConfigError,
     InputError,
     ModelFileNotFoundError,
     ModelFormatError,
@@ -30,6 +31,7 @@ __version__ = io.package_version()
 
 __all__ = [
     "CollapsedExpertWarning",
+    "ConfigError",
     "InputError",
     "ModelFileNotFoundError",
     "ModelFormatError",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 __all__ = [
     "CollapsedExpertWarning",
+    "ConfigError",
     "InputError",
     "ModelFileNotFoundError",
     "ModelFormatError",
@@ -36,6 +37,16 @@ class InputError(TmeError, ValueError):
     """A sample or output buffer handed to a predictor has the wrong shape, dtype
     or layout, or holds a NaN or an infinite value; the message says what was
     expected and what was found."""
+
+
+class ConfigError(TmeError, ValueError):
+    """A control configuration (:mod:`tme.control`) is not valid: not JSON, a
+    missing or unknown key, a value of the wrong type or out of its range, two
+    channels on one output, or an output the model does not have.
+
+    The message names the key (as a dotted path such as ``arm.forward.gain``),
+    what was expected and what was found.
+    """
 
 
 class UnsupportedOperationError(TmeError, TypeError):

@@ -9,7 +9,7 @@ use numpy::{
     IntoPyArray, PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
     PyUntypedArray, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyMemoryError, PyRuntimeError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use tme_core::Model;
@@ -217,6 +217,83 @@ fn type_name(obj: &Bound<'_, PyAny>) -> String {
         .qualname()
         .map(|n| n.to_string())
         .unwrap_or_else(|_| "object".to_string())
+}
+
+/// Values of a control-loop argument (a frame, activations) of any shape: the caller's
+/// ndarray when it is float64, aligned and C-contiguous, else one conversion with
+/// `numpy.require(obj, numpy.float64, "CA")`.
+///
+/// Anything NumPy cannot read as an array of real numbers (None, a string, a ragged
+/// list, complex or boolean values) is a `TypeError`: a control loop is not expected to
+/// survive a programming error, whereas a bad value (NaN, a wrong size) is the
+/// caller's to handle and is not checked here.
+pub(crate) fn loop_values<'py>(
+    obj: &Bound<'py, PyAny>,
+    argument: &'static str,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let py = obj.py();
+    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if a.is_c_contiguous() && a.is_aligned() {
+            return Ok(a.clone());
+        }
+    }
+    static ASARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+    static REQUIRE: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+    let type_error = |found: String| {
+        PyTypeError::new_err(format!(
+            "`{argument}`: expected an array-like of real numbers, found {found}"
+        ))
+    };
+    let array = match obj.cast::<PyUntypedArray>() {
+        Ok(a) => a.clone(),
+        Err(_) => {
+            let asarray = numpy_function(py, &ASARRAY, "asarray")?;
+            let converted = asarray.call1((obj,)).map_err(|cause| {
+                let err = type_error(format!(
+                    "a {} that NumPy cannot read as an array: {cause}",
+                    type_name(obj)
+                ));
+                err.set_cause(py, Some(cause));
+                err
+            })?;
+            converted
+                .cast_into::<PyUntypedArray>()
+                .map_err(|_| type_error(format!("a {}", type_name(obj))))?
+        }
+    };
+    let dtype = array.dtype();
+    if !matches!(dtype.kind(), b'f' | b'i' | b'u') {
+        let found = if obj.is_instance_of::<PyUntypedArray>() {
+            format!("an ndarray of dtype {dtype}")
+        } else {
+            format!("a {} (read by NumPy as dtype {dtype})", type_name(obj))
+        };
+        return Err(type_error(found));
+    }
+    let require = numpy_function(py, &REQUIRE, "require")?;
+    require
+        .call1((array, numpy::dtype::<f64>(py), "CA"))?
+        .cast_into::<PyArrayDyn<f64>>()
+        .map_err(|e| PyRuntimeError::new_err(format!("internal error: {e}")))
+}
+
+/// Runs `f` on the values of an array checked float64, aligned and C-contiguous (as
+/// [`loop_values`] returns them), without rust-numpy's borrow tracking (which allocates).
+pub(crate) fn with_values<T>(
+    array: &Bound<'_, PyArrayDyn<f64>>,
+    f: impl FnOnce(&[f64]) -> T,
+) -> PyResult<T> {
+    // SAFETY: the array is float64, aligned and C-contiguous. The slice lives only
+    // within `f`, which the callers run under the GIL without calling Python code, so
+    // no Python thread can resize or free the array meanwhile (with the GIL disabled,
+    // another thread writing into it races as it would with any NumPy function).
+    let values = unsafe { array.as_slice() };
+    match values {
+        Ok(v) => Ok(f(v)),
+        Err(_) => Err(PyRuntimeError::new_err(
+            "internal error: a checked array is not contiguous",
+        )),
+    }
 }
 
 /// Whether a NumPy array's memory may be written.

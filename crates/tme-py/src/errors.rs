@@ -17,6 +17,7 @@ enum Class {
     ModelFormat,
     Input,
     ModelFileNotFound,
+    Config,
 }
 
 impl Class {
@@ -26,6 +27,7 @@ impl Class {
             Class::ModelFormat => "ModelFormatError",
             Class::Input => "InputError",
             Class::ModelFileNotFound => "ModelFileNotFoundError",
+            Class::Config => "ConfigError",
         }
     }
 
@@ -35,7 +37,8 @@ impl Class {
     /// (a broken installation) degrades to the builtin base class instead, so no panic
     /// can reach Python.
     fn get(self, py: Python<'_>) -> Bound<'_, PyType> {
-        static CLASSES: [PyOnceLock<Py<PyType>>; 4] = [
+        static CLASSES: [PyOnceLock<Py<PyType>>; 5] = [
+            PyOnceLock::new(),
             PyOnceLock::new(),
             PyOnceLock::new(),
             PyOnceLock::new(),
@@ -45,7 +48,7 @@ impl Class {
             Ok(class) => class.clone(),
             Err(_) => match self {
                 Class::Tme => py.get_type::<PyRuntimeError>(),
-                Class::ModelFormat | Class::Input => py.get_type::<PyValueError>(),
+                Class::ModelFormat | Class::Input | Class::Config => py.get_type::<PyValueError>(),
                 Class::ModelFileNotFound => py.get_type::<PyFileNotFoundError>(),
             },
         }
@@ -76,6 +79,12 @@ pub(crate) fn input_error(py: Python<'_>, message: String) -> PyErr {
     Class::Input.err(py, message)
 }
 
+/// `tme.ConfigError(message)`: for a control configuration the binding itself rejects
+/// (a dict value that has no JSON form).
+pub(crate) fn config_error(py: Python<'_>, message: String) -> PyErr {
+    Class::Config.err(py, message)
+}
+
 /// What the binding knows about the call that failed, to word the core's errors in the
 /// caller's terms (the Python method and argument names, the array's own shape).
 pub(crate) struct Context<'a> {
@@ -95,6 +104,7 @@ pub(crate) struct Context<'a> {
 ///   `OSError` (which picks its subclass from the errno, e.g. PermissionError), with
 ///   `errno`, `strerror` and `filename` set;
 /// - `Shape`, `NonFinite`, `Overflow` -> `tme.InputError` (a ValueError);
+/// - `Config` -> `tme.ConfigError` (a ValueError);
 /// - `Unsupported` and anything added later -> `tme.TmeError` (see [`unsupported_class`]).
 pub(crate) struct TmeError<'a> {
     error: Error,
@@ -115,7 +125,7 @@ impl<'a> TmeError<'a> {
         let TmeError { error, context } = self;
         match &error {
             Error::Format(_) => Class::ModelFormat.err(py, error.to_string()),
-            Error::Io { path, source } => io_error(py, path.as_os_str(), source),
+            Error::Io { path, source } => io_error(py, path.as_os_str(), source, FileKind::Model),
             Error::Shape { .. } => Class::Input.err(py, error.to_string()),
             Error::NonFinite {
                 argument,
@@ -147,6 +157,7 @@ impl<'a> TmeError<'a> {
                 Class::Input.err(py, message)
             }
             Error::Unsupported { .. } => PyErr::from_type(unsupported_class(py), error.to_string()),
+            Error::Config { .. } => Class::Config.err(py, error.to_string()),
             _ => Class::Tme.err(py, error.to_string()),
         }
     }
@@ -168,13 +179,35 @@ impl From<TmeError<'_>> for PyErr {
     }
 }
 
+/// Which kind of file an I/O error is about.
+#[derive(Clone, Copy)]
+pub(crate) enum FileKind {
+    /// A model file: a missing one is `tme.ModelFileNotFoundError`.
+    Model,
+    /// A control configuration: a missing one is the builtin `FileNotFoundError`.
+    ControlConfig,
+}
+
 /// `OSError(errno, strerror, filename)`, the form Python's own `open` raises.
-fn io_error(py: Python<'_>, path: &std::ffi::OsStr, source: &io::Error) -> PyErr {
+pub(crate) fn io_error(
+    py: Python<'_>,
+    path: &std::ffi::OsStr,
+    source: &io::Error,
+    kind: FileKind,
+) -> PyErr {
     let filename = path.to_string_lossy().into_owned();
+    let what = match kind {
+        FileKind::Model => "model file",
+        FileKind::ControlConfig => "control configuration",
+    };
+    let not_found = || match kind {
+        FileKind::Model => Class::ModelFileNotFound.get(py),
+        FileKind::ControlConfig => py.get_type::<PyFileNotFoundError>(),
+    };
     let Some(errno) = source.raw_os_error() else {
-        let message = format!("cannot read model file `{filename}`: {source}");
+        let message = format!("cannot read {what} `{filename}`: {source}");
         return if source.kind() == io::ErrorKind::NotFound {
-            Class::ModelFileNotFound.err(py, message)
+            PyErr::from_type(not_found(), message)
         } else {
             PyOSError::new_err(message)
         };
@@ -182,12 +215,9 @@ fn io_error(py: Python<'_>, path: &std::ffi::OsStr, source: &io::Error) -> PyErr
     // io::Error's text ends in " (os error N)"; Python shows the errno itself.
     let text = source.to_string();
     let reason = text.split(" (os error").next().unwrap_or(&text);
-    let strerror = format!("cannot read model file: {reason}");
+    let strerror = format!("cannot read {what}: {reason}");
     if source.kind() == io::ErrorKind::NotFound {
-        PyErr::from_type(
-            Class::ModelFileNotFound.get(py),
-            (errno, strerror, filename),
-        )
+        PyErr::from_type(not_found(), (errno, strerror, filename))
     } else {
         PyOSError::new_err((errno, strerror, filename))
     }

@@ -4,13 +4,16 @@
 //! - `errors`: the one conversion from core errors to Python exceptions;
 //! - `arrays`: NumPy input (borrowed or converted once) and output (`out=` buffers);
 //! - `gil`: the one helper that releases the GIL around long calls;
-//! - `predictor`: the `Predictor` class.
+//! - `predictor`: the `Predictor` class;
+//! - `control`: the control-loop classes (`ControlConfig`, `LowPassFilter`,
+//!   `CommandMapper`, `Controller`, `Command`), exposed as `tme.control`.
 
 #![deny(unsafe_op_in_unsafe_fn)]
 
 use pyo3::prelude::*;
 
 mod arrays;
+mod control;
 mod errors;
 mod gil;
 mod predictor;
@@ -26,5 +29,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add("__version__", tme_core::version())?;
     m.add_class::<predictor::Predictor>()?;
+    m.add_class::<control::ControlConfig>()?;
+    m.add_class::<control::Command>()?;
+    m.add_class::<control::LowPassFilter>()?;
+    m.add_class::<control::CommandMapper>()?;
+    m.add_class::<control::Controller>()?;
     Ok(())
 }

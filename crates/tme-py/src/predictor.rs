@@ -46,6 +46,11 @@ impl Predictor {
         }
     }
 
+    /// The model, for the control classes built from a Predictor.
+    pub(crate) fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
     /// Runs `f` on the per-sample workspace. A poisoned lock is recovered: the workspace
     /// holds no state between calls (and the core does not panic).
     fn with_scratch<T>(&self, f: impl FnOnce(&mut tme_core::Predictor) -> T) -> T {
