@@ -204,6 +204,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return experiment.main(args.options)
 
 
+def _cmd_teleop(args: argparse.Namespace) -> int:
+    from .experiments.teleop import run_cli
+
+    run_cli(args.participants, args.quick, args.seed, args.out, args.quiet)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tme`` (exposed for the documentation and tests)."""
     parser = argparse.ArgumentParser(
@@ -273,6 +280,22 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--calls", type=int, default=20_000)
     bench.add_argument("--seed", type=int, default=0)
     bench.set_defaults(run=_cmd_bench)
+
+    teleop = sub.add_parser(
+        "teleop",
+        help="simulated teleoperation study: TME and RR in the paper's 8 tasks "
+        "(9 participants: about 2 minutes)",
+    )
+    teleop.add_argument(
+        "--participants", type=int, help="virtual participants (default 9)"
+    )
+    teleop.add_argument(
+        "--quick", action="store_true", help="1 participant, 40 s tasks (CI)"
+    )
+    teleop.add_argument("--seed", type=int, default=0)
+    teleop.add_argument("--out", help="folder for teleop_trials.csv and the figure")
+    teleop.add_argument("--quiet", action="store_true")
+    teleop.set_defaults(run=_cmd_teleop)
     return parser
 
 

@@ -10,6 +10,10 @@
     The tactile-myography comparison on simulated participants (Tables I-II,
     Figure 6): RR, ME, GP, TRR and TME, hyperparameters by grouped cross-validation,
     TRR and TME timed through the Rust Predictor.
+:mod:`tme.experiments.teleop`
+    The simulated teleoperation study (Tables III-IV): virtual participants drive a
+    1-D arm and a hand through :class:`tme.control.Controller` with TME and RR in
+    the paper's 8 tasks, with and without holding assistance.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-__all__ = ["shapes", "tmg"]
+__all__ = ["shapes", "teleop", "tmg"]
 
 
 def __getattr__(name: str) -> ModuleType:
