@@ -20,3 +20,48 @@ def test_readme_example_runs(tmp_path, monkeypatch):
     np.testing.assert_allclose(
         scope["out"], scope["model"].predict(scope["X"][:1]), rtol=1e-12
     )
+
+
+def test_readme_control_loop_runs(tmp_path, monkeypatch):
+    """The README's control-loop sketch, with a 4-output model, a JSON
+    configuration and a stand-in for the robot."""
+    import json
+
+    import tme
+
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    block = next(b for b in blocks if "tme.control" in b)
+    monkeypatch.chdir(tmp_path)
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(200, 8, 40))
+    Y = rng.uniform(0, 1, size=(200, 4))
+    tme.TensorRidge(rank=1, random_state=0).fit(X, Y).save("model.tme")
+    channel = {"threshold": 0.2, "gain": 0.5}
+    config = {
+        "rate_hz": 1000.0,
+        "filter": {"cutoff_hz": 1.0},
+        "arm": {
+            "forward": {"output": 0, **channel},
+            "backward": {"output": 1, **channel},
+            "max_velocity": 0.25,
+        },
+        "hand": {
+            "close": {"output": 2, **channel},
+            "open": {"output": 3, **channel},
+            "max_rate": 1.0,
+        },
+        "holding": {"enabled": True},
+    }
+    (tmp_path / "control.json").write_text(json.dumps(config))
+
+    sent = []
+
+    class Robot:
+        def send(self, velocity, posture):
+            sent.append((velocity, posture))
+
+    scope = {"frame": X[0], "robot": Robot()}
+    exec(compile(block, "README.md", "exec"), scope)
+    assert scope["command"].valid
+    assert len(sent) == 1 and all(np.isfinite(sent[0]))
+    assert abs(sent[0][0]) <= 0.25 and 0.0 <= sent[0][1] <= 1.0
