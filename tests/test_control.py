@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import subprocess
+import sys
 from functools import cache
 
 import numpy as np
@@ -449,16 +452,34 @@ def test_mapper_bad_activations_are_not_raised():
     assert mapper.hand_posture == 0.0
 
 
-def test_reset_starts_over():
-    ctrl = Controller(model_bytes(), base_config())
-    frames = stream(400, seed=6)
-    first = [ctrl.step(f, contact_rule(0.0)) for f in frames]
+def run_until(ctrl: Controller, frames: np.ndarray, state: str) -> list[Command]:
+    """Steps with the simulated contact until the hold state is `state`."""
+    commands = []
+    contact = False
+    for frame in frames:
+        cmd = ctrl.step(frame, contact)
+        commands.append(cmd)
+        if cmd.hold == state:
+            return commands
+        contact = contact_rule(cmd.hand_posture)
+    raise AssertionError(f"the stream never reached {state!r}")
+
+
+@pytest.mark.parametrize("state", ["holding", "releasing"])
+def test_reset_starts_over(state):
+    cfg = base_config()
+    cfg["hand"]["initial_posture"] = 0.1
+    ctrl = Controller(model_bytes(), cfg)
+    frames = stream(3000, seed=6)
+    first = run_until(ctrl, frames, state)
+    assert ctrl.state == state
+    assert ctrl.hand_posture != 0.1
     ctrl.step(np.full(P, np.nan))
     ctrl.reset()
     assert ctrl.stats == {"steps": 0, "invalid_inputs": 0, "failed_predictions": 0}
     np.testing.assert_array_equal(ctrl.activations, np.zeros(4))
-    assert (ctrl.state, ctrl.hand_posture) == ("free", 0.0)
-    again = [ctrl.step(f, contact_rule(0.0)) for f in frames]
+    assert (ctrl.state, ctrl.hand_posture) == ("free", 0.1)
+    again = run_until(ctrl, frames, state)
     assert again == first
 
 
@@ -542,14 +563,41 @@ CONFIG_ERRORS = [
     (_set("arm.forward.gain", float("nan")), "arm.forward.gain", "finite", "NaN"),
     (_set("hand.max_rate", float("inf")), "hand.max_rate", "finite", "inf"),
     # out of range
-    (_set("rate_hz", 0.0), "rate_hz", "a finite number > 0", "found 0"),
+    (_set("rate_hz", 0.0), "rate_hz", "a number in [0.001, 1000000]", "found 0"),
+    (_set("rate_hz", 1e-310), "rate_hz", "[0.001, 1000000] (Hz)", "found 1e-310"),
+    (_set("rate_hz", 2e6), "rate_hz", "[0.001, 1000000]", "found 2000000"),
     (_set("input_scale", -2.0), "input_scale", "> 0", "found -2"),
     (_set("filter.cutoff_hz", 50.0), "filter.cutoff_hz", "(0, 50)", "found 50"),
     (_set("filter.cutoff_hz", 0.0), "filter.cutoff_hz", "Nyquist", "found 0"),
-    (_set("arm.backward.gain", -0.5), "arm.backward.gain", ">= 0", "found -0.5"),
-    (_set("arm.max_velocity", 0.0), "arm.max_velocity", "> 0", "found 0"),
+    (
+        _set("arm.backward.gain", -0.5),
+        "arm.backward.gain",
+        "[0, 1000000]",
+        "found -0.5",
+    ),
+    (_set("arm.max_velocity", 0.0), "arm.max_velocity", "(0, 1000000]", "found 0"),
     (_set("hand.posture_max", 0.0), "hand.posture_max", "> hand.posture_min", "0"),
     (_set("hand.initial_posture", 2.0), "hand.initial_posture", "[0, 1]", "found 2"),
+    # beyond the magnitude bound
+    (_set("arm.forward.gain", 1e30), "arm.forward.gain", "[0, 1000000]", "1e30"),
+    (
+        _set("hand.close.threshold", -1e300),
+        "hand.close.threshold",
+        "[-1000000",
+        "-1e300",
+    ),
+    (_set("hand.max_rate", 1e7), "hand.max_rate", "(0, 1000000]", "found 10000000"),
+    (_set("hand.posture_min", -1e9), "hand.posture_min", "[-1000000", "-1000000000"),
+    # an int beyond 64 bits is a float, then checked against the range
+    (_set("hand.open.gain", 10**30), "hand.open.gain", "[0, 1000000]", "found 1e30"),
+    (_set("arm.forward.threshold", -(10**25)), "arm.forward.threshold", "[-1", "-1e25"),
+    # release below the open threshold
+    (
+        _set("holding.release_threshold", 0.1),
+        "holding.release_threshold",
+        "[hand.open.threshold, 1000000] = [0.2, 1000000]",
+        "found 0.1",
+    ),
     # two channels on one output
     (_set("hand.open.output", 0), "hand.open.output", "`arm.forward`", "found 0"),
 ]
@@ -611,6 +659,70 @@ def test_numpy_scalars_in_a_dict():
     d["hand"]["max_rate"] = np.float32(1.0)
     d["holding"]["enabled"] = np.bool_(True)
     assert ControlConfig.from_dict(d) == ControlConfig.from_dict(base_config())
+    d["holding"]["enabled"] = np.False_
+    assert ControlConfig.from_dict(d).to_dict()["holding"]["enabled"] is False
+
+
+def test_only_numpy_booleans_are_taken_for_booleans():
+    # NumPy's boolean is recognised as numpy.bool_ (its name is "bool_" in NumPy 1
+    # and "bool" in NumPy 2), not by the name of its type: another type called
+    # "bool" is not a boolean.
+    fake = type("bool", (), {"__bool__": lambda self: True})()
+    d = base_config()
+    d["holding"]["enabled"] = fake
+    with pytest.raises(ConfigError, match=r"`holding.enabled`: expected a JSON value"):
+        ControlConfig.from_dict(d)
+
+
+def test_integers_beyond_the_float_range():
+    d = base_config()
+    d["arm"]["forward"]["gain"] = 10**400
+    with pytest.raises(ConfigError) as info:
+        ControlConfig.from_dict(d)
+    message = str(info.value)
+    assert message.startswith(
+        "control configuration `arm.forward.gain`: expected a finite number, found "
+        "the integer 1000000000"
+    ), message
+    assert message.endswith("...")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a named pipe")
+def test_reading_a_model_file_releases_the_gil(tmp_path):
+    # The model file is a named pipe that a Python thread fills: with the GIL held
+    # while the file is read, the writer could never run and this would hang.
+    fifo = tmp_path / "model.fifo"
+    os.mkfifo(fifo)
+    source = tmp_path / "model.tme"
+    source.write_bytes(model_bytes())
+    script = f"""
+import json, threading
+from tme.control import Controller
+
+data = open({str(source)!r}, "rb").read()
+
+def write():
+    with open({str(fifo)!r}, "wb") as f:
+        for i in range(0, len(data), 256):
+            f.write(data[i : i + 256])
+            f.flush()
+
+writer = threading.Thread(target=write)
+writer.start()
+ctrl = Controller({str(fifo)!r}, json.loads({json.dumps(base_config())!r}))
+writer.join()
+print(ctrl.n_inputs, ctrl.n_outputs)
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [str(P), "4"]
 
 
 def test_config_is_checked_against_the_model():

@@ -439,7 +439,8 @@ class ControlConfig:
         """Validate a dict of the same structure as the JSON document.
 
         Values may be dicts (str keys), lists, str, bool, None, int and float,
-        NumPy scalars included.
+        NumPy scalars included. An int beyond 64 bits is read as the nearest
+        float (as JSON reads ``1e30``), and then checked against its range.
 
         Parameters
         ----------
@@ -541,7 +542,7 @@ class LowPassFilter:
     cutoff_hz : float
         Cut-off frequency, in ``(0, rate_hz / 2)``.
     rate_hz : float
-        Sampling rate, > 0.
+        Sampling rate in Hz, in ``[0.001, 1e6]``.
 
     Raises
     ------
@@ -696,7 +697,9 @@ class Controller:
     filter), multiplied by ``input_scale``, predicted by the model, and the
     activations are mapped to a :class:`Command`. The step runs in Rust
     without allocating (apart from the returned Python objects) and keeps the
-    GIL. Thread-safe (a mutex guards the state).
+    GIL; reading a model file (``model`` a path) releases it. Thread-safe (a
+    mutex guards the state; a frame must not be changed by another thread
+    while :meth:`step` reads it).
 
     Parameters
     ----------
@@ -776,8 +779,9 @@ class Controller:
 
     @property
     def activations(self) -> NDArray[np.float64]:
-        """A copy of the activations of the last successful prediction
-        (zeros before the first)."""
+        """A copy of the activations of the last successful step (zeros
+        before the first): a step that fails, including one whose activations
+        the mapper refuses, leaves them unchanged."""
 
     @property
     def stats(self) -> _ControlStats:

@@ -83,7 +83,7 @@ Configuration errors name the key, the expected and the found value:
 ...     ControlConfig.from_dict(bad)
 ... except tme.ConfigError as e:
 ...     print(e)
-control configuration `arm.forward.gain`: expected a finite number >= 0, found -1
+control configuration `arm.forward.gain`: expected a number in [0, 1000000], found -1
 
 The filter is scipy's first-order Butterworth filter:
 

@@ -151,8 +151,9 @@ fn hostile_dimensions_do_not_allocate_much() {
 }
 
 /// Every path of `Controller::step` (valid frames, wrong lengths, NaN/Inf, a failed
-/// prediction, filter on and off) and of `LowPass::step` and `CommandMapper::step`,
-/// many times over: no allocation.
+/// prediction with the filter off and, with it on, after the filter accepted the frame,
+/// a failed filter step) and of `LowPass::step` and `CommandMapper::step`, many times
+/// over: no allocation.
 #[test]
 fn control_steps_do_not_allocate() {
     const STEPS: usize = 5_000;
@@ -195,6 +196,10 @@ fn control_steps_do_not_allocate() {
         // A controller whose filter sees frames that overflow it (a valid frame enters
         // the filter state, so this one stays spoiled: every step fails).
         let mut spoiled = controller.clone();
+        // With the filter on: a finite frame the filter accepts, whose scaled value
+        // (1e10 * 1e300) overflows in the model input, so the predictor fails. Its own
+        // controller, since the frame stays in the filter state.
+        let mut overflowing = controller.clone();
         let mut filter = LowPass::new(320, 5.0, 1000.0).unwrap();
         let mut mapper = CommandMapper::new(&config).unwrap();
         let mut y = vec![0.0; 320];
@@ -219,6 +224,7 @@ fn control_steps_do_not_allocate() {
                     spoiled.step(&huge, contact);
                     assert!(!spoiled.step(&minus, contact).valid);
                 }
+                6 if filtered => assert!(!overflowing.step(&overflow, contact).valid),
                 _ => {}
             }
             filter.step(&frames[i % frames.len()], &mut y).unwrap();
@@ -234,5 +240,10 @@ fn control_steps_do_not_allocate() {
         assert_eq!(stats.failed_predictions, overflows);
         assert_eq!(stats.steps, STEPS as u64 + 4 * ROUNDS + overflows);
         assert!(spoiled.stats().failed_predictions >= ROUNDS);
+        if filtered {
+            let s = overflowing.stats();
+            assert_eq!((s.invalid_inputs, s.failed_predictions), (0, ROUNDS));
+            assert!(overflowing.filter().unwrap().is_initialized());
+        }
     }
 }

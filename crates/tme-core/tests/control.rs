@@ -327,7 +327,7 @@ fn filter_refuses_bad_frames_and_keeps_its_state() {
 
 #[test]
 fn filter_arguments_are_checked() {
-    let cases: [(usize, f64, f64, &str, &str); 7] = [
+    let cases: [(usize, f64, f64, &str, &str); 10] = [
         (0, 1.0, 100.0, "n_channels", "0"),
         (limits::MAX_INPUTS + 1, 1.0, 100.0, "n_channels", "16777217"),
         (3, 0.0, 100.0, "cutoff_hz", "0"),
@@ -335,6 +335,10 @@ fn filter_arguments_are_checked() {
         (3, f64::NAN, 100.0, "cutoff_hz", "NaN"),
         (3, 1.0, -100.0, "rate_hz", "-100"),
         (3, 1.0, f64::INFINITY, "rate_hz", "inf"),
+        // a subnormal rate would give an infinite dt
+        (3, 1e-320, 1e-310, "rate_hz", "1e-310"),
+        (3, 1e-4, 1e-4, "rate_hz", "0.0001"),
+        (3, 1.0, 2e6, "rate_hz", "2000000"),
     ];
     for (n, fc, fs, key, found) in cases {
         let err = LowPass::new(n, fc, fs).unwrap_err();
@@ -558,12 +562,12 @@ fn bad_activations_give_the_safe_command() {
     assert_eq!(m.required_activations(), 4);
     // drives that overflow on both sides of a pair: inf - inf
     let mut v = base();
-    v["arm"]["forward"]["gain"] = json!(1e300);
-    v["arm"]["backward"]["gain"] = json!(1e300);
+    v["arm"]["forward"]["gain"] = json!(1e6);
+    v["arm"]["backward"]["gain"] = json!(1e6);
     let mut m = mapper(&v);
-    let cmd = m.step(&[1e300, 1e300, 0.0, 0.0], false);
+    let cmd = m.step(&[f64::MAX, f64::MAX, 0.0, 0.0], false);
     assert!(!cmd.valid && cmd.arm_velocity == 0.0);
-    let cmd = m.step(&[1e300, 0.0, 0.0, 0.0], false); // one side: the limit
+    let cmd = m.step(&[f64::MAX, 0.0, 0.0, 0.0], false); // one side: the limit
     assert!(cmd.valid && cmd.arm_velocity == 0.25);
 }
 
@@ -698,6 +702,74 @@ fn failed_predictions_give_the_safe_command_are_counted_and_the_loop_goes_on() {
 }
 
 #[test]
+fn a_failed_mapping_keeps_the_last_activations() {
+    // No filter, gains of 1e6: activations of f64::MAX on both arm outputs are a
+    // valid prediction whose drives overflow on both sides (inf - inf): the mapper
+    // refuses them, and activations() must keep the last accepted prediction.
+    let mut v = base();
+    v["filter"] = Value::Null;
+    v["arm"]["forward"]["gain"] = json!(1e6);
+    v["arm"]["backward"]["gain"] = json!(1e6);
+    let mut controller = Controller::new(identity_model(4, 4), config(&v)).unwrap();
+    let good = [0.3, 0.0, 0.9, 0.0];
+    let first = controller.step(&good, false);
+    assert!(first.valid);
+    assert_eq!(controller.activations(), &good[..]);
+    let cmd = controller.step(&[f64::MAX, f64::MAX, 0.0, 0.0], false);
+    assert!(!cmd.valid);
+    assert_eq!(cmd, controller.mapper().held());
+    assert_eq!(controller.activations(), &good[..]);
+    let s = controller.stats();
+    assert_eq!((s.steps, s.invalid_inputs, s.failed_predictions), (2, 0, 1));
+    // and the next valid step takes its own prediction
+    let next = [0.0, 0.5, 0.0, 0.0];
+    assert!(controller.step(&next, false).valid);
+    assert_eq!(controller.activations(), &next[..]);
+}
+
+#[test]
+fn a_bad_first_frame_leaves_the_filter_uninitialised() {
+    // Bad frames before any valid one: the filter must start from the first valid
+    // frame, exactly as a fresh controller fed only the valid frames.
+    let model = tactile_model();
+    let frames = stream(400, 320, 11, 0.0, 3.0);
+    let mut nan = frames[0].clone();
+    nan[7] = f64::NAN;
+    let mut inf = frames[1].clone();
+    inf[300] = f64::NEG_INFINITY;
+    let mut controller = Controller::new(model.clone(), tactile_config()).unwrap();
+    let mut fresh = Controller::new(model, tactile_config()).unwrap();
+    for bad in [&nan, &inf, &nan] {
+        let cmd = controller.step(bad, false);
+        assert!(!cmd.valid);
+        assert!(!controller.filter().unwrap().is_initialized());
+    }
+    assert_eq!(controller.activations(), &[0.0; 6][..]);
+    let mut contact = false;
+    for frame in &frames[2..] {
+        let cmd = controller.step(frame, contact);
+        assert!(cmd.valid);
+        assert_eq!(cmd, fresh.step(frame, contact));
+        assert_eq!(controller.activations(), fresh.activations());
+        contact = cmd.hand_posture > 0.3;
+    }
+    let s = controller.stats();
+    assert_eq!((s.invalid_inputs, s.failed_predictions), (3, 0));
+
+    // The filter on its own, the same.
+    let mut f = LowPass::new(320, 5.0, 1000.0).unwrap();
+    let mut clean = LowPass::new(320, 5.0, 1000.0).unwrap();
+    let (mut y, mut want) = (vec![0.0; 320], vec![0.0; 320]);
+    assert!(f.step(&nan, &mut y).is_err());
+    assert!(!f.is_initialized());
+    for frame in &frames[2..50] {
+        f.step(frame, &mut y).unwrap();
+        clean.step(frame, &mut want).unwrap();
+        assert_eq!(y, want);
+    }
+}
+
+#[test]
 fn controller_checks_the_configuration_against_the_model() {
     let err = Controller::new(
         identity_model(4, 4),
@@ -722,13 +794,13 @@ fn controller_checks_the_configuration_against_the_model() {
     assert_config_error(
         Controller::new(identity_model(4, 4), cfg).unwrap_err(),
         "arm.max_velocity",
-        "> 0",
+        "(0, 1000000]",
         "NaN",
     );
     assert_config_error(
         CommandMapper::new(&cfg).unwrap_err(),
         "arm.max_velocity",
-        "> 0",
+        "(0, 1000000]",
         "NaN",
     );
 }
@@ -942,8 +1014,13 @@ fn config_error_wrong_type() {
 #[test]
 fn config_error_out_of_range() {
     for (path, value, expected, found) in [
-        ("rate_hz", json!(0.0), "a finite number > 0", "0"),
-        ("rate_hz", json!(-100), "a finite number > 0", "-100"),
+        (
+            "rate_hz",
+            json!(0.0),
+            "a number in [0.001, 1000000] (Hz)",
+            "0",
+        ),
+        ("rate_hz", json!(-100), "[0.001, 1000000]", "-100"),
         ("input_scale", json!(0), "a finite number > 0", "0"),
         (
             "filter.cutoff_hz",
@@ -955,11 +1032,16 @@ fn config_error_out_of_range() {
         (
             "arm.forward.gain",
             json!(-0.5),
-            "a finite number >= 0",
+            "a number in [0, 1000000]",
             "-0.5",
         ),
-        ("arm.max_velocity", json!(0), "a finite number > 0", "0"),
-        ("hand.max_rate", json!(-1), "a finite number > 0", "-1"),
+        (
+            "arm.max_velocity",
+            json!(0),
+            "a number in (0, 1000000]",
+            "0",
+        ),
+        ("hand.max_rate", json!(-1), "(0, 1000000]", "-1"),
         (
             "hand.posture_max",
             json!(0.0),
@@ -973,6 +1055,51 @@ fn config_error_out_of_range() {
             "1.5",
         ),
         ("hand.initial_posture", json!(-0.1), "[0, 1]", "-0.1"),
+        // beyond the magnitude bound of 1e6
+        (
+            "arm.forward.gain",
+            json!(1.5e6),
+            "a number in [0, 1000000]",
+            "1500000",
+        ),
+        ("hand.open.gain", json!(1e300), "[0, 1000000]", "1e300"),
+        (
+            "arm.backward.threshold",
+            json!(-1e300),
+            "a number in [-1000000, 1000000]",
+            "-1e300",
+        ),
+        (
+            "hand.close.threshold",
+            json!(2e6),
+            "[-1000000, 1000000]",
+            "2000000",
+        ),
+        (
+            "arm.max_velocity",
+            json!(1e300),
+            "a number in (0, 1000000]",
+            "1e300",
+        ),
+        ("hand.max_rate", json!(1e7), "(0, 1000000]", "10000000"),
+        (
+            "hand.posture_min",
+            json!(-2e6),
+            "[-1000000, 1000000]",
+            "-2000000",
+        ),
+        (
+            "hand.posture_max",
+            json!(1e30),
+            "> hand.posture_min (0) and <= 1000000",
+            "1e30",
+        ),
+        (
+            "holding.release_threshold",
+            json!(2e6),
+            "[hand.open.threshold, 1000000] = [0.2, 1000000]",
+            "2000000",
+        ),
     ] {
         assert_config_error(
             config_err(&edited(path, Some(value))),
@@ -993,16 +1120,130 @@ fn config_error_out_of_range() {
     assert_config_error(
         c.validate().unwrap_err(),
         "hand.close.threshold",
-        "a finite number",
+        "a number in [-1000000, 1000000]",
         "inf",
     );
+    for (set, key, found) in [
+        (
+            (|c: &mut ControlConfig| c.arm.forward.gain = f64::MAX) as fn(&mut ControlConfig),
+            "arm.forward.gain",
+            "1.7976931348623157e308",
+        ),
+        (|c| c.arm.forward.gain = f64::NAN, "arm.forward.gain", "NaN"),
+        (
+            |c| c.hand.open.threshold = -f64::MAX,
+            "hand.open.threshold",
+            "-1.7976931348623157e308",
+        ),
+        (|c| c.hand.max_rate = f64::NAN, "hand.max_rate", "NaN"),
+        (
+            |c| c.hand.posture_max = f64::INFINITY,
+            "hand.posture_max",
+            "inf",
+        ),
+        (|c| c.hand.posture_min = f64::NAN, "hand.posture_min", "NaN"),
+    ] {
+        let mut c = config(&base());
+        set(&mut c);
+        assert_config_error(c.validate().unwrap_err(), key, "", found);
+    }
     let mut c = config(&base());
     c.holding.release_threshold = f64::NAN;
     assert_config_error(
         c.validate().unwrap_err(),
         "holding.release_threshold",
-        "a finite number",
+        "[hand.open.threshold, 1000000]",
         "NaN",
+    );
+    // the largest values still map to finite commands
+    let mut v = base();
+    v["filter"] = Value::Null;
+    for ch in ["forward", "backward"] {
+        v["arm"][ch]["gain"] = json!(1e6);
+        v["arm"][ch]["threshold"] = json!(-1e6);
+    }
+    v["arm"]["max_velocity"] = json!(1e6);
+    v["hand"]["max_rate"] = json!(1e6);
+    v["hand"]["posture_min"] = json!(-1e6);
+    v["hand"]["posture_max"] = json!(1e6);
+    v["holding"]["release_threshold"] = json!(1e6);
+    let mut m = mapper(&v);
+    let cmd = m.step(&[1e6, -1e6, 0.0, 0.0], false);
+    assert!(cmd.valid && cmd.arm_velocity == 1e6, "{cmd:?}");
+}
+
+#[test]
+fn a_subnormal_or_extreme_rate_is_refused() {
+    // 1e-310 is a positive finite number, but dt = 1 / 1e-310 = inf: before the rate
+    // range, this configuration validated and every posture was NaN with valid = true.
+    for rate in [1e-310, 5e-324, 1e-4, 1.5e6, 1e300] {
+        let mut v = edited("rate_hz", Some(json!(rate)));
+        v["filter"] = Value::Null;
+        assert_config_error(
+            config_err(&v),
+            "rate_hz",
+            "a number in [0.001, 1000000] (Hz)",
+            "",
+        );
+        let mut c = config(&base());
+        c.rate_hz = rate;
+        c.filter = None;
+        assert!(c.validate().is_err(), "{rate}");
+        assert!(CommandMapper::new(&c).is_err(), "{rate}");
+    }
+    let mut v = edited("rate_hz", Some(json!(1e-310)));
+    v["filter"] = Value::Null;
+    assert_eq!(
+        config_err(&v).to_string(),
+        "control configuration `rate_hz`: expected a number in [0.001, 1000000] (Hz), \
+         found 1e-310"
+    );
+    // the ends of the range are valid, and give finite postures
+    for rate in [1e-3, 1e6] {
+        let mut v = edited("rate_hz", Some(json!(rate)));
+        v["filter"] = Value::Null;
+        let mut m = mapper(&v);
+        let cmd = m.step(&[0.0, 0.0, 0.9, 0.0], false);
+        assert!(cmd.valid && cmd.hand_posture.is_finite() && cmd.hand_posture > 0.0);
+    }
+}
+
+#[test]
+fn a_release_threshold_below_the_open_threshold_is_refused() {
+    // Below hand.open.threshold, an open activation between the two releases a held
+    // grasp while its opening drive is still zero: noise could drop the object.
+    let err = config_err(&edited("holding.release_threshold", Some(json!(0.1))));
+    assert_eq!(
+        err.to_string(),
+        "control configuration `holding.release_threshold`: expected a number in \
+         [hand.open.threshold, 1000000] = [0.2, 1000000] (below the open threshold, an \
+         activation that does not drive the opening would release a held grasp), found 0.1"
+    );
+    // also when holding is off (turning it on must not make the configuration unsafe)
+    let mut v = edited(
+        "holding",
+        Some(json!({"enabled": false, "release_threshold": 0.1})),
+    );
+    assert_config_error(
+        config_err(&v),
+        "holding.release_threshold",
+        "[hand.open.threshold",
+        "0.1",
+    );
+    // it follows the open threshold
+    v["hand"]["open"]["threshold"] = json!(0.05);
+    config(&v);
+    // equal is valid (the default when the key is omitted)
+    config(&edited("holding.release_threshold", Some(json!(0.2))));
+    config(&edited("holding.release_threshold", None));
+    // set in code
+    let mut c = config(&base());
+    c.hand.open.threshold = 0.5;
+    assert_config_error(
+        c.validate().unwrap_err(),
+        "holding.release_threshold",
+        "= [0.5, 1000000]",
+        "0.3",
     );
 }
 

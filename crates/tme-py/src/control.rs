@@ -15,6 +15,7 @@ use tme_core::{Error, Model};
 
 use crate::arrays;
 use crate::errors::{config_error, io_error, Context, FileKind, TmeError};
+use crate::gil::release_gil_if_long;
 use crate::predictor::Predictor;
 
 /// Locks a workspace. A poisoned lock is recovered: the core never panics, so a
@@ -49,6 +50,25 @@ fn type_name(obj: &Bound<'_, PyAny>) -> String {
         .unwrap_or_else(|_| "object".to_string())
 }
 
+/// Whether `obj` is a NumPy boolean scalar: an instance of `numpy.bool_`, the name
+/// both NumPy 1 (where the type is called `bool_`) and NumPy 2 (`bool`) provide,
+/// imported once.
+fn is_numpy_bool(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    static NUMPY_BOOL: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+    let numpy_bool = NUMPY_BOOL.import(obj.py(), "numpy", "bool_")?;
+    obj.is_instance(numpy_bool)
+}
+
+/// An integer's repr for an error message, cut after 40 characters.
+fn integer_text(obj: &Bound<'_, PyAny>) -> PyResult<String> {
+    let repr = obj.repr()?.to_str()?.to_string();
+    let mut cut: String = repr.chars().take(40).collect();
+    if cut.len() < repr.len() {
+        cut.push_str("...");
+    }
+    Ok(format!("the integer {cut}"))
+}
+
 /// A Python value as JSON, for `ControlConfig.from_dict`: dicts with str keys, lists,
 /// tuples, str, bool, None, int and float (NumPy scalars included). The error names the
 /// key path of the first value without a JSON form.
@@ -79,7 +99,7 @@ fn json_value(obj: &Bound<'_, PyAny>, path: &str, depth: usize) -> PyResult<Valu
         return Ok(Value::Bool(b.is_true()));
     }
     // numpy.bool_ is not a Python bool (nor an integer with a usable __index__).
-    if obj.get_type().name()?.to_str()? == "bool" {
+    if is_numpy_bool(obj)? {
         return Ok(Value::Bool(obj.is_truthy()?));
     }
     if let Ok(s) = obj.cast::<PyString>() {
@@ -117,7 +137,15 @@ fn json_value(obj: &Bound<'_, PyAny>, path: &str, depth: usize) -> PyResult<Valu
             if let Ok(u) = obj.extract::<u64>() {
                 return Ok(Value::from(u));
             }
-            return Err(fail("a number", format!("the integer {}", obj.repr()?)));
+            // Beyond 64 bits: the nearest float, as JSON reads 1e30 (the validation
+            // then names the range); beyond the float range, an error.
+            return match obj.extract::<f64>() {
+                Ok(x) if x.is_finite() => match serde_json::Number::from_f64(x) {
+                    Some(n) => Ok(Value::Number(n)),
+                    None => Err(fail("a finite number", integer_text(obj)?)),
+                },
+                _ => Err(fail("a finite number", integer_text(obj)?)),
+            };
         }
     }
     if is_float || obj.hasattr("__float__")? {
@@ -340,13 +368,16 @@ impl LowPassFilter {
     /// Numerator [b0, b1], as scipy.signal.butter returns it.
     #[getter]
     fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, &lock(&self.inner).b())
+        // Copied under the lock, the guard dropped before NumPy is called.
+        let b = lock(&self.inner).b();
+        PyArray1::from_slice(py, &b)
     }
 
     /// Denominator [1, a1], as scipy.signal.butter returns it.
     #[getter]
     fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, &lock(&self.inner).a())
+        let a = lock(&self.inner).a();
+        PyArray1::from_slice(py, &a)
     }
 
     fn __repr__(&self) -> String {
@@ -422,13 +453,16 @@ fn model_argument(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<Arc<Model>
         return Ok(Arc::clone(p.get().model()));
     }
     if let Ok(b) = obj.cast::<PyBytes>() {
-        return Ok(Arc::new(
-            Model::from_bytes(b.as_bytes()).map_err(TmeError::from)?,
-        ));
+        // As Predictor.from_bytes: the GIL released for a large model.
+        let bytes = b.as_bytes();
+        let model = release_gil_if_long(py, bytes.len(), || Model::from_bytes(bytes));
+        return Ok(Arc::new(model.map_err(TmeError::from)?));
     }
     if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
         let path: PathBuf = obj.extract()?;
-        return match Model::load(&path) {
+        // As Predictor.load: the GIL released while the file is read and parsed.
+        let model = release_gil_if_long(py, usize::MAX, || Model::load(&path));
+        return match model {
             Ok(m) => Ok(Arc::new(m)),
             Err(Error::Io { path, source }) => {
                 Err(io_error(py, path.as_os_str(), &source, FileKind::Model))
@@ -473,10 +507,12 @@ impl Controller {
         lock(&self.inner).reset();
     }
 
-    /// A copy of the activations of the last successful prediction.
+    /// A copy of the activations of the last successful step.
     #[getter]
     fn activations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_slice(py, lock(&self.inner).activations())
+        // Copied under the lock, the guard dropped before NumPy is called.
+        let activations = lock(&self.inner).activations().to_vec();
+        PyArray1::from_vec(py, activations)
     }
 
     /// steps, invalid_inputs, failed_predictions since construction or reset.

@@ -14,6 +14,18 @@ use crate::model::{Model, ModelKind};
 /// well under 1 KiB.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
+/// Lowest loop rate accepted (1 mHz: a step every 1000 s).
+pub const MIN_RATE_HZ: f64 = 1e-3;
+
+/// Highest loop rate accepted (1 MHz). Together with [`MIN_RATE_HZ`] it keeps
+/// dt = 1 / rate_hz and the filter coefficients finite and normal.
+pub const MAX_RATE_HZ: f64 = 1e6;
+
+/// Largest magnitude of a threshold, gain, limit or posture bound (1e6). A bound this
+/// far above any real setting keeps the mapping's arithmetic finite: with values near
+/// `f64::MAX` every step would fail (`inf - inf`, `0 * inf`).
+pub const MAX_MAGNITUDE: f64 = 1e6;
+
 /// One command channel: which model output drives it, above which activation, how strongly.
 ///
 /// Its drive is `gain * max(a[output] - threshold, 0)`.
@@ -21,9 +33,9 @@ pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 pub struct ChannelConfig {
     /// Index of the model output (the activation) that drives the channel.
     pub output: usize,
-    /// Activation below which the channel is silent (any finite number).
+    /// Activation below which the channel is silent (in [-1e6, 1e6]).
     pub threshold: f64,
-    /// Command per unit of activation above the threshold (finite, >= 0).
+    /// Command per unit of activation above the threshold (in [0, 1e6]).
     pub gain: f64,
 }
 
@@ -41,7 +53,7 @@ pub struct ArmConfig {
     pub forward: ChannelConfig,
     /// Drives a negative velocity (wrist extension).
     pub backward: ChannelConfig,
-    /// Limit of |arm_velocity| (finite, > 0).
+    /// Limit of |arm_velocity| (in (0, 1e6]).
     pub max_velocity: f64,
 }
 
@@ -52,11 +64,11 @@ pub struct HandConfig {
     pub close: ChannelConfig,
     /// Drives opening (fingers extension).
     pub open: ChannelConfig,
-    /// Limit of |hand_rate|, posture units per second (finite, > 0).
+    /// Limit of |hand_rate|, posture units per second (in (0, 1e6]).
     pub max_rate: f64,
-    /// Lowest posture (finite; default 0).
+    /// Lowest posture (in [-1e6, 1e6]; default 0).
     pub posture_min: f64,
-    /// Highest posture (finite, > posture_min; default 1).
+    /// Highest posture (in [-1e6, 1e6], > posture_min; default 1).
     pub posture_max: f64,
     /// Posture at construction and after a reset, in [posture_min, posture_max]
     /// (default posture_min).
@@ -69,7 +81,9 @@ pub struct HoldingConfig {
     /// Whether the assistance is on (when off, contact is ignored).
     pub enabled: bool,
     /// While holding, opening is suppressed unless `a[hand.open.output]` exceeds this
-    /// (finite; default `hand.open.threshold`).
+    /// (in [`hand.open.threshold`, 1e6]: a lower one would let an activation that
+    /// does not even drive the opening release the grasp; default
+    /// `hand.open.threshold`).
     pub release_threshold: f64,
 }
 
@@ -105,15 +119,15 @@ pub struct HoldingConfig {
 /// let err = ControlConfig::from_json(&text).unwrap_err();
 /// assert_eq!(
 ///     err.to_string(),
-///     "control configuration `rate_hz`: expected a finite number > 0, found -5"
+///     "control configuration `rate_hz`: expected a number in [0.001, 1000000] (Hz), found -5"
 /// );
 /// # Ok(())
 /// # }
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlConfig {
-    /// Loop rate in Hz (finite, > 0): one [`Controller::step`](super::Controller::step)
-    /// per 1 / rate_hz seconds.
+    /// Loop rate in Hz, in [[`MIN_RATE_HZ`], [`MAX_RATE_HZ`]] = [0.001, 1e6]: one
+    /// [`Controller::step`](super::Controller::step) per 1 / rate_hz seconds.
     pub rate_hz: f64,
     /// The input filter; `None` (key omitted or `null`): no filtering.
     pub filter: Option<FilterConfig>,
@@ -146,9 +160,15 @@ fn describe(v: &Value) -> String {
     }
 }
 
-/// A number as an error message shows it (Rust's shortest round-trip form).
+/// A number as an error message shows it (Rust's shortest round-trip form; in
+/// exponent form when very large or very small, e.g. `1e30`, `1e-310`).
 fn num(x: f64) -> String {
-    format!("{x}")
+    let a = x.abs();
+    if a.is_finite() && a != 0.0 && !(1e-6..1e16).contains(&a) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
 }
 
 fn join(path: &str, key: &str) -> String {
@@ -268,19 +288,37 @@ fn channel(parent: &Object<'_>, key: &str) -> Result<ChannelConfig, Error> {
     })
 }
 
-fn finite(key: &str, x: f64) -> Result<(), Error> {
-    if x.is_finite() {
-        Ok(())
-    } else {
-        Err(Error::config(key, "a finite number", num(x)))
-    }
-}
-
 fn positive(key: &str, x: f64) -> Result<(), Error> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {
         Err(Error::config(key, "a finite number > 0", num(x)))
+    }
+}
+
+/// `x` in [-MAX_MAGNITUDE, MAX_MAGNITUDE] (NaN is not).
+fn bounded(key: &str, x: f64) -> Result<(), Error> {
+    if (-MAX_MAGNITUDE..=MAX_MAGNITUDE).contains(&x) {
+        Ok(())
+    } else {
+        Err(Error::config(
+            key,
+            format!("a number in [-{0}, {0}]", num(MAX_MAGNITUDE)),
+            num(x),
+        ))
+    }
+}
+
+/// `x` in (0, MAX_MAGNITUDE].
+fn positive_bounded(key: &str, x: f64) -> Result<(), Error> {
+    if x > 0.0 && x <= MAX_MAGNITUDE {
+        Ok(())
+    } else {
+        Err(Error::config(
+            key,
+            format!("a number in (0, {}]", num(MAX_MAGNITUDE)),
+            num(x),
+        ))
     }
 }
 
@@ -301,16 +339,30 @@ pub(crate) fn check_cutoff(key: &str, cutoff_hz: f64, rate_hz: f64) -> Result<()
     }
 }
 
+/// `rate_hz` in [MIN_RATE_HZ, MAX_RATE_HZ]: a subnormal rate would make dt = 1 /
+/// rate_hz infinite and every posture NaN.
 pub(crate) fn check_rate(key: &str, rate_hz: f64) -> Result<(), Error> {
-    positive(key, rate_hz)
+    if (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+        Ok(())
+    } else {
+        Err(Error::config(
+            key,
+            format!(
+                "a number in [{}, {}] (Hz)",
+                num(MIN_RATE_HZ),
+                num(MAX_RATE_HZ)
+            ),
+            num(rate_hz),
+        ))
+    }
 }
 
 fn check_channel(path: &str, c: &ChannelConfig) -> Result<(), Error> {
-    finite(&join(path, "threshold"), c.threshold)?;
-    if !(c.gain.is_finite() && c.gain >= 0.0) {
+    bounded(&join(path, "threshold"), c.threshold)?;
+    if !(c.gain >= 0.0 && c.gain <= MAX_MAGNITUDE) {
         return Err(Error::config(
             join(path, "gain"),
-            "a finite number >= 0",
+            format!("a number in [0, {}]", num(MAX_MAGNITUDE)),
             num(c.gain),
         ));
     }
@@ -479,11 +531,12 @@ impl ControlConfig {
         })
     }
 
-    /// Checks every range: rate_hz and input_scale finite and > 0, cutoff_hz in
-    /// (0, rate_hz / 2), thresholds finite, gains finite and >= 0, max_velocity and
-    /// max_rate finite and > 0, posture_min < posture_max (both finite),
-    /// initial_posture within them, release_threshold finite, and the four channels on
-    /// four distinct outputs. [`from_json`](ControlConfig::from_json) and every
+    /// Checks every range: rate_hz in [[`MIN_RATE_HZ`], [`MAX_RATE_HZ`]],
+    /// input_scale finite and > 0, cutoff_hz in (0, rate_hz / 2), thresholds in
+    /// [-1e6, 1e6], gains in [0, 1e6], max_velocity and max_rate in (0, 1e6],
+    /// posture_min < posture_max (both in [-1e6, 1e6]), initial_posture within them,
+    /// release_threshold in [hand.open.threshold, 1e6], and the four channels on four
+    /// distinct outputs (1e6 is [`MAX_MAGNITUDE`]). [`from_json`](ControlConfig::from_json) and every
     /// constructor taking a configuration call it.
     pub fn validate(&self) -> Result<(), Error> {
         check_rate("rate_hz", self.rate_hz)?;
@@ -495,16 +548,17 @@ impl ControlConfig {
         for (path, c) in &channels {
             check_channel(path, c)?;
         }
-        positive("arm.max_velocity", self.arm.max_velocity)?;
+        positive_bounded("arm.max_velocity", self.arm.max_velocity)?;
         let h = &self.hand;
-        positive("hand.max_rate", h.max_rate)?;
-        finite("hand.posture_min", h.posture_min)?;
-        if !(h.posture_max.is_finite() && h.posture_max > h.posture_min) {
+        positive_bounded("hand.max_rate", h.max_rate)?;
+        bounded("hand.posture_min", h.posture_min)?;
+        if !(h.posture_max > h.posture_min && h.posture_max <= MAX_MAGNITUDE) {
             return Err(Error::config(
                 "hand.posture_max",
                 format!(
-                    "a finite number > hand.posture_min ({})",
-                    num(h.posture_min)
+                    "a number > hand.posture_min ({}) and <= {}",
+                    num(h.posture_min),
+                    num(MAX_MAGNITUDE)
                 ),
                 num(h.posture_max),
             ));
@@ -520,7 +574,22 @@ impl ControlConfig {
                 num(h.initial_posture),
             ));
         }
-        finite("holding.release_threshold", self.holding.release_threshold)?;
+        let release = self.holding.release_threshold;
+        let open = h.open.threshold;
+        if !(release >= open && release <= MAX_MAGNITUDE) {
+            return Err(Error::config(
+                "holding.release_threshold",
+                format!(
+                    "a number in [hand.open.threshold, {}] = [{}, {}] (below the open \
+                     threshold, an activation that does not drive the opening would \
+                     release a held grasp)",
+                    num(MAX_MAGNITUDE),
+                    num(open),
+                    num(MAX_MAGNITUDE)
+                ),
+                num(release),
+            ));
+        }
         for (i, (path, c)) in channels.iter().enumerate() {
             if let Some((other, _)) = channels[..i].iter().find(|(_, o)| o.output == c.output) {
                 return Err(Error::config(

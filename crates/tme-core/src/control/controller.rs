@@ -71,7 +71,11 @@ pub struct Controller {
     mapper: CommandMapper,
     /// The model's input: the filtered, scaled frame.
     input: Vec<f64>,
+    /// The activations of the last step whose prediction and mapping succeeded.
     activations: Vec<f64>,
+    /// The prediction of the current step, swapped with `activations` once the
+    /// mapper has accepted it.
+    predicted: Vec<f64>,
     stats: ControlStats,
 }
 
@@ -118,6 +122,7 @@ impl Controller {
             mapper,
             input: vec![0.0; p],
             activations: vec![0.0; model.prediction_len()],
+            predicted: vec![0.0; model.prediction_len()],
             stats: ControlStats::default(),
             predictor,
         })
@@ -167,22 +172,26 @@ impl Controller {
         }
         if self
             .predictor
-            .predict(&self.input, &mut self.activations)
+            .predict(&self.input, &mut self.predicted)
             .is_err()
         {
             self.stats.failed_predictions += 1;
             return self.mapper.held();
         }
-        let command = self.mapper.step(&self.activations, contact);
-        if !command.valid {
+        let command = self.mapper.step(&self.predicted, contact);
+        if command.valid {
+            // Keep this prediction (a swap of the two buffers: no copy, no allocation).
+            std::mem::swap(&mut self.activations, &mut self.predicted);
+        } else {
             self.stats.failed_predictions += 1;
         }
         command
     }
 
-    /// The activations of the last successful prediction (length
+    /// The activations of the last successful step (length
     /// [`Model::prediction_len`]; zeros before the first one). A step that fails
-    /// leaves them as they were.
+    /// (a bad frame, a failed filtering or prediction, or activations the mapper
+    /// refuses) leaves them as they were.
     pub fn activations(&self) -> &[f64] {
         &self.activations
     }

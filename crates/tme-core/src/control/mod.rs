@@ -63,16 +63,19 @@
 //!
 //! | key | default | valid values |
 //! | --- | --- | --- |
-//! | `rate_hz` | required | finite, > 0 |
+//! | `rate_hz` | required | in [0.001, 1e6] ([`MIN_RATE_HZ`], [`MAX_RATE_HZ`]) |
 //! | `filter` | `null` (no filter) | `null` or `{"cutoff_hz": c}`, c in (0, rate_hz / 2) |
 //! | `input_scale` | 1 | finite, > 0 |
-//! | `arm.forward`, `arm.backward`, `hand.close`, `hand.open` | required | `{"output": i, "threshold": t, "gain": g}`: i a non-negative integer below the model's n_outputs, the four distinct; t finite; g finite, >= 0 |
-//! | `arm.max_velocity`, `hand.max_rate` | required | finite, > 0 |
-//! | `hand.posture_min`, `hand.posture_max` | 0, 1 | finite, min < max |
+//! | `arm.forward`, `arm.backward`, `hand.close`, `hand.open` | required | `{"output": i, "threshold": t, "gain": g}`: i a non-negative integer below the model's n_outputs, the four distinct; t in [-1e6, 1e6]; g in [0, 1e6] |
+//! | `arm.max_velocity`, `hand.max_rate` | required | in (0, 1e6] |
+//! | `hand.posture_min`, `hand.posture_max` | 0, 1 | in [-1e6, 1e6], min < max |
 //! | `hand.initial_posture` | `hand.posture_min` | in [min, max] |
 //! | `holding` | `null` (disabled) | `null` or `{"enabled": b, "release_threshold": r}` |
 //! | `holding.enabled` | true | true or false |
-//! | `holding.release_threshold` | `hand.open.threshold` | finite |
+//! | `holding.release_threshold` | `hand.open.threshold` | in [`hand.open.threshold`, 1e6] |
+//!
+//! The bound 1e6 is [`MAX_MAGNITUDE`]: far above any real setting, it keeps the
+//! mapping's arithmetic finite.
 //!
 //! Unknown keys are errors. Every error is an [`Error::Config`](crate::Error::Config)
 //! whose message names the key path, the expected and the found value.
@@ -84,7 +87,7 @@ mod mapper;
 
 pub use config::{
     ArmConfig, ChannelConfig, ControlConfig, FilterConfig, HandConfig, HoldingConfig,
-    MAX_CONFIG_BYTES,
+    MAX_CONFIG_BYTES, MAX_MAGNITUDE, MAX_RATE_HZ, MIN_RATE_HZ,
 };
 pub use controller::{ControlStats, Controller};
 pub use filter::LowPass;
