@@ -97,6 +97,7 @@
 
 pub mod control;
 mod error;
+mod finite;
 mod format;
 mod kernel;
 mod model;

@@ -85,6 +85,8 @@ mod controller;
 mod filter;
 mod mapper;
 
+use crate::finite::{all_finite, first_non_finite};
+
 pub use config::{
     ArmConfig, ChannelConfig, ControlConfig, FilterConfig, HandConfig, HoldingConfig,
     MAX_CONFIG_BYTES, MAX_MAGNITUDE, MAX_RATE_HZ, MIN_RATE_HZ,
@@ -92,29 +94,6 @@ pub use config::{
 pub use controller::{ControlStats, Controller};
 pub use filter::LowPass;
 pub use mapper::{Command, CommandMapper, HoldState};
-
-/// Whether every value is finite, vectorised: s - s is 0 for finite s and NaN otherwise,
-/// summed in eight independent lanes (a short-circuit loop would not vectorise).
-#[allow(clippy::eq_op)]
-pub(crate) fn all_finite(v: &[f64]) -> bool {
-    let mut acc = [0.0f64; 8];
-    let chunks = v.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for j in 0..8 {
-            acc[j] += c[j] - c[j];
-        }
-    }
-    for (a, &x) in acc.iter_mut().zip(rest) {
-        *a += x - x;
-    }
-    acc.iter().sum::<f64>() == 0.0
-}
-
-/// Index and value of the first non-finite element, if any.
-pub(crate) fn first_non_finite(v: &[f64]) -> Option<(usize, f64)> {
-    v.iter().copied().enumerate().find(|(_, x)| !x.is_finite())
-}
 
 /// out = scale * x in one pass with the finiteness check of x; false if x is not all
 /// finite (out then holds garbage). The lengths are equal (checked by the caller).
