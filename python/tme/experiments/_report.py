@@ -63,6 +63,28 @@ def progress_lines(
         yield report
 
 
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A markdown table: the header, the separator and one line per row.
+
+    Cells are written with ``str``; an empty cell is written as a single space.
+
+    Examples
+    --------
+    >>> print(markdown_table(["method", "RMSE"], [["TME", 0.07], ["**all**", ""]]))
+    | method | RMSE |
+    | --- | --- |
+    | TME | 0.07 |
+    | **all** | |
+    """
+
+    def line(cells: Iterable[Any]) -> str:
+        return "|" + "|".join(f" {c} " if str(c) else " " for c in cells) + "|"
+
+    return "\n".join(
+        [line(header), line("---" for _ in header), *(line(r) for r in rows)]
+    )
+
+
 def write_rows_csv(
     rows: Iterable[dict[str, Any]], columns: Sequence[str], path: str | Path
 ) -> Path:

@@ -96,7 +96,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..datasets.shapes import make_tme_data, shape_image
 from ..mixture import TensorMixtureOfExperts
-from ._report import progress_lines, pyplot, write_rows_csv
+from ._report import markdown_table, progress_lines, pyplot, write_rows_csv
 
 __all__ = [
     "EXPERT_SHAPES",
@@ -639,14 +639,11 @@ def results_table(result: ShapesResult) -> str:
         A header line, a separator line and one line per (protocol, model);
         columns :data:`TABLE_COLUMNS`, RMSE to 4 decimals.
     """
-    lines = [
-        "| " + " | ".join(TABLE_COLUMNS) + " |",
-        "|" + "|".join(" --- " for _ in TABLE_COLUMNS) + "|",
+    rows = [
+        [_cell(c, row[c]).replace("|", "/") or "-" for c in TABLE_COLUMNS]
+        for row in table_rows(result)
     ]
-    for row in table_rows(result):
-        cells = [_cell(c, row[c]).replace("|", "/") or "-" for c in TABLE_COLUMNS]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return markdown_table(TABLE_COLUMNS, rows)
 
 
 def describe(result: ShapesResult) -> str:

@@ -142,7 +142,7 @@ from ..datasets.tmg import (
 )
 from ..mixture import TensorMixtureOfExperts
 from ..ridge import TensorRidge
-from ._report import progress_lines, pyplot, write_rows_csv
+from ._report import markdown_table, progress_lines, pyplot, write_rows_csv
 from .tmg import _choose, _even, _rmse
 
 __all__ = [
@@ -1524,12 +1524,7 @@ def table_success(result: TeleopResult) -> str:
         Markdown, one row per task and a total row, one column per method.
     """
     methods = result.methods
-    lines = [
-        "| task | object | location | holding assistance | "
-        + " | ".join(methods)
-        + " |",
-        "| --- | --- | --- | --- | " + " | ".join("---" for _ in methods) + " |",
-    ]
+    rows: list[list[str]] = []
 
     def cell(trials: list[TrialResult]) -> str:
         n = len(trials)
@@ -1543,23 +1538,19 @@ def table_success(result: TeleopResult) -> str:
             cell([t for t in result.trials if t.task == name and t.method == m])
             for m in methods
         ]
-        lines.append(
-            f"| {name} | {label} | {first.location} | "
-            f"{'yes' if first.holding else 'no'} | " + " | ".join(cells) + " |"
-        )
+        holds = "yes" if first.holding else "no"
+        rows.append([name, label, first.location, holds, *cells])
     for holding in (True, False):
         cells = [
             cell([t for t in result.trials if t.method == m and t.holding is holding])
             for m in methods
         ]
-        lines.append(
-            f"| all, {'with' if holding else 'without'} assistance | | | | "
-            + " | ".join(cells)
-            + " |"
-        )
+        name = f"all, {'with' if holding else 'without'} assistance"
+        rows.append([name, "", "", "", *cells])
     cells = [cell([t for t in result.trials if t.method == m]) for m in methods]
-    lines.append("| **all** | | | | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows.append(["**all**", "", "", "", *cells])
+    header = ["task", "object", "location", "holding assistance", *methods]
+    return markdown_table(header, rows)
 
 
 def failure_counts(result: TeleopResult) -> list[dict[str, Any]]:
@@ -1597,20 +1588,18 @@ def table_failures(result: TeleopResult) -> str:
         Markdown; per method and holding assistance the trials, the successes and
         the failures per cause (successes + failures = trials).
     """
-    lines = [
-        "| method | holding assistance | trials | successes | "
-        + " | ".join(CAUSES)
-        + " |",
-        "| --- | --- | --- | --- | " + " | ".join("---" for _ in CAUSES) + " |",
+    rows = [
+        [
+            row["method"],
+            "yes" if row["holding"] else "no",
+            row["trials"],
+            row["successes"],
+            *(row[c] for c in CAUSES),
+        ]
+        for row in failure_counts(result)
     ]
-    for row in failure_counts(result):
-        lines.append(
-            f"| {row['method']} | {'yes' if row['holding'] else 'no'} | "
-            f"{row['trials']} | {row['successes']} | "
-            + " | ".join(str(row[c]) for c in CAUSES)
-            + " |"
-        )
-    return "\n".join(lines)
+    header = ["method", "holding assistance", "trials", "successes", *CAUSES]
+    return markdown_table(header, rows)
 
 
 def table_times(result: TeleopResult) -> str:
@@ -1626,10 +1615,7 @@ def table_times(result: TeleopResult) -> str:
         Markdown; mean +- std (ddof 0) and the number of successes per cell.
     """
     methods = result.methods
-    lines = [
-        "| task | " + " | ".join(methods) + " |",
-        "| --- | " + " | ".join("---" for _ in methods) + " |",
-    ]
+    rows: list[list[str]] = []
 
     def cell(trials: list[TrialResult]) -> str:
         times = np.array([t.completion_s for t in trials if t.success])
@@ -1642,38 +1628,47 @@ def table_times(result: TeleopResult) -> str:
             cell([t for t in result.trials if t.task == name and t.method == m])
             for m in methods
         ]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        rows.append([name, *cells])
     cells = [cell([t for t in result.trials if t.method == m]) for m in methods]
-    lines.append("| **all** | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows.append(["**all**", *cells])
+    return markdown_table(["task", *methods], rows)
 
 
 def table_training(result: TeleopResult) -> str:
     """Per-method training summary: offline RMSE on the transitions, time, choices."""
     trained = [m for m in result.methods if m != "oracle"]
-    lines = [
-        "| method | offline RMSE (transitions, mean +- std) | training time (s) | "
-        "hyperparameters | closed-loop decoding RMSE | fit warnings |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
+    rows: list[list[str]] = []
     for m in result.methods:
         dec = np.array(
             [t.decoding_rmse for t in result.trials if t.method == m], dtype=float
         )
         dec_s = f"{np.nanmean(dec):.3f}" if np.isfinite(dec).any() else "-"
         if m not in trained:
-            lines.append(f"| {m} | - | - | true activations | {dec_s} | - |")
+            rows.append([m, "-", "-", "true activations", dec_s, "-"])
             continue
         rmse = np.array([tr["offline_rmse"][m] for tr in result.training])
         secs = np.array([tr["train_time"][m] for tr in result.training])
         hp = sorted({json.dumps(tr["hyperparameters"][m]) for tr in result.training})
         warned = sorted({w for tr in result.training for w in tr["warnings"][m]})
-        lines.append(
-            f"| {m} | {rmse.mean():.4f} +- {rmse.std():.4f} | "
-            f"{secs.mean():.1f} +- {secs.std():.1f} | {'; '.join(hp)} | {dec_s} | "
-            f"{', '.join(warned) or 'none'} |"
+        rows.append(
+            [
+                m,
+                f"{rmse.mean():.4f} +- {rmse.std():.4f}",
+                f"{secs.mean():.1f} +- {secs.std():.1f}",
+                "; ".join(hp),
+                dec_s,
+                ", ".join(warned) or "none",
+            ]
         )
-    return "\n".join(lines)
+    header = [
+        "method",
+        "offline RMSE (transitions, mean +- std)",
+        "training time (s)",
+        "hyperparameters",
+        "closed-loop decoding RMSE",
+        "fit warnings",
+    ]
+    return markdown_table(header, rows)
 
 
 def describe(result: TeleopResult) -> str:

@@ -91,7 +91,7 @@ from ..datasets.tmg import (
 )
 from ..mixture import TensorMixtureOfExperts
 from ..ridge import TensorRidge
-from ._report import progress_lines, pyplot, write_rows_csv
+from ._report import markdown_table, progress_lines, pyplot, write_rows_csv
 
 __all__ = [
     "CSV_COLUMNS",
@@ -645,19 +645,14 @@ def table_rmse(result: TmgResult) -> str:
     """
     wins = result.wins()
     n = len({f.participant for f in result.fits})
-    lines = [
-        "| method | test RMSE (mean +- std) | wins | participants | hyperparameters |",
-        "| --- | --- | --- | --- | --- |",
-    ]
+    rows = []
     for m in result.methods:
         fits = [f for f in result.fits if f.method == m]
         chosen = sorted({json.dumps(f.hyperparameters) for f in fits})
         hp = "; ".join(chosen) if m != "GP" else "optimised (marginal likelihood)"
-        lines.append(
-            f"| {m} | {_mean_std(result.rmse(m))} | {wins[m]} | {n} | "
-            f"{hp.replace('|', '/')} |"
-        )
-    return "\n".join(lines)
+        rows.append([m, _mean_std(result.rmse(m)), wins[m], n, hp.replace("|", "/")])
+    header = ["method", "test RMSE (mean +- std)", "wins", "participants"]
+    return markdown_table([*header, "hyperparameters"], rows)
 
 
 def table_times(result: TmgResult) -> str:
@@ -673,10 +668,7 @@ def table_times(result: TmgResult) -> str:
         Markdown: training time (s, CV included; mean +- std over participants),
         test time per sample (ms; mean +- std) and how it was measured.
     """
-    lines = [
-        "| method | training time (s) | test time per sample (ms) | timed with |",
-        "| --- | --- | --- | --- |",
-    ]
+    rows = []
     for m in result.methods:
         fits = [f for f in result.fits if f.method == m]
         train = np.array([f.train_time for f in fits])
@@ -686,11 +678,16 @@ def table_times(result: TmgResult) -> str:
             if all(f.timed_with_predictor for f in fits)
             else "estimator.predict, one sample"
         )
-        lines.append(
-            f"| {m} | {np.mean(train):.2f} +- {np.std(train):.2f} | "
-            f"{np.mean(test):.4f} +- {np.std(test):.4f} | {how} |"
+        rows.append(
+            [
+                m,
+                f"{np.mean(train):.2f} +- {np.std(train):.2f}",
+                f"{np.mean(test):.4f} +- {np.std(test):.4f}",
+                how,
+            ]
         )
-    return "\n".join(lines)
+    header = ["method", "training time (s)", "test time per sample (ms)", "timed with"]
+    return markdown_table(header, rows)
 
 
 def describe(result: TmgResult) -> str:
