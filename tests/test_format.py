@@ -1,4 +1,4 @@
-"""Model file format v1 (design.md section 4): writing, reading, validating and the
+"""Model file format v1 (docs/format.md): writing, reading, validating and the
 NumPy reference forward pass of ``tme.io``.
 
 Every expected value here is computed independently of the code under test (own
@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import safetensors.numpy
 import tme
+from _tolerance import fold_bounds, forward_bounds
 from safetensors.numpy import save as st_save
 from sklearn.base import clone
 from tme.io import read_model, reference_forward, reference_predict
@@ -79,14 +80,15 @@ def softmax_rows(z: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
-def assert_close(actual, desired, rtol=1e-12):
-    """Relative closeness with an absolute floor scaled by the data's magnitude
-    (entries near zero get the same absolute tolerance as the largest ones)."""
+def assert_close(actual, desired, bound):
+    """Elementwise within ``bound``, derived in tests/_tolerance.py from the sizes
+    and the absolute values of the terms both computations sum (fold_bounds,
+    forward_bounds): two orders of the same sums differ by that, not by 1e-12."""
     actual = np.asarray(actual)
     desired = np.asarray(desired)
     assert actual.shape == desired.shape
-    scale = max(float(np.max(np.abs(desired), initial=0.0)), 1e-300)
-    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=rtol * scale)
+    err = np.abs(actual - desired)
+    assert np.all(err <= bound), f"max |error| / bound = {np.max(err / bound):.3g}"
 
 
 def own_forward(
@@ -230,8 +232,8 @@ CASE_IDS = [f"{k}-order{o}-y{t}d" for k, o, t in ROUND_TRIP_CASES]
 
 
 def expected_tensors(kind: str, est) -> dict[str, tuple[int, ...]]:
-    """Tensor names and shapes from design.md section 4, from the estimator's
-    attributes."""
+    """Tensor names and shapes from the table of docs/format.md (Tensors), from the
+    estimator's attributes."""
     shape = tuple(est.input_shape_)
     out = {"input.mean": shape}
     if kind == "tlr":
@@ -326,7 +328,7 @@ def test_metadata_and_tensor_layout(kind, order, target_ndim):
 
 
 def test_tensor_names_of_two_expert_order2_mixture():
-    """The explicit list from design.md section 4 for K = 2, D = 2."""
+    """The names of the docs/format.md tensor table for K = 2, D = 2."""
     est, _ = fitted("tme", 2, 2)
     names = set(read_model(est.to_bytes()).tensors)
     assert names == {
@@ -381,13 +383,15 @@ def test_dense_weight_from_file_equals_ridge_coef(order, target_ndim):
     j = t["expert.0.bias"].shape[0]
     dense = np.stack([fold(factors, g) for g in range(j)])  # (J, *shape)
     coef = est.coef_ if target_ndim == 2 else est.coef_[None]
-    assert_close(coef, dense)
+    w_tol, b_tol = fold_bounds(factors, t["expert.0.bias"], t["input.mean"].ravel())
+    assert_close(coef, dense, w_tol.reshape(dense.shape))
     # intercept for raw inputs: bias - <W, mean>
     intercept = t["expert.0.bias"] - dense.reshape(j, -1) @ t["input.mean"].reshape(-1)
-    assert_close(np.atleast_1d(est.intercept_), intercept)
+    assert_close(np.atleast_1d(est.intercept_), intercept, b_tol)
     # and the prediction from the independent fold
     pred = X.reshape(len(X), -1) @ dense.reshape(j, -1).T + intercept
-    assert_close(est.predict(X).reshape(len(X), -1), pred)
+    tol = forward_bounds(est.to_bytes(), X)["prediction"]
+    assert_close(est.predict(X).reshape(len(X), -1), pred, tol)
 
 
 @pytest.mark.parametrize("order", [1, 2, 3])
@@ -398,9 +402,10 @@ def test_dense_weight_from_file_equals_logistic_coef(order):
     k = t["gate.bias"].shape[0]
     dense = np.stack([fold(factors, g) for g in range(k)])
     assert dense.shape == (k, *SHAPES[order])
-    assert_close(est.coef_, dense)
+    w_tol, b_tol = fold_bounds(factors, t["gate.bias"], t["input.mean"].ravel())
+    assert_close(est.coef_, dense, w_tol.reshape(dense.shape))
     intercept = t["gate.bias"] - dense.reshape(k, -1) @ t["input.mean"].reshape(-1)
-    assert_close(est.intercept_, intercept)
+    assert_close(est.intercept_, intercept, b_tol)
 
 
 @pytest.mark.parametrize(
@@ -410,13 +415,14 @@ def test_reference_predict_matches_estimator(kind, order, target_ndim):
     est, X = fitted(kind, order, target_ndim)
     data = est.to_bytes()
     ref = reference_predict(data, X)
+    tol = forward_bounds(data, X)["prediction"]
     if kind == "tlr":
-        assert_close(ref, est.predict_proba(X))
+        assert_close(ref, est.predict_proba(X), tol)
     else:
         assert ref.shape == (len(X), int(read_model(data).n_outputs))
-        assert_close(ref, est.predict(X).reshape(len(X), -1))
+        assert_close(ref, est.predict(X).reshape(len(X), -1), tol)
     # a flattened X gives the same
-    assert_close(reference_predict(data, X.reshape(len(X), -1)), ref)
+    assert_close(reference_predict(data, X.reshape(len(X), -1)), ref, tol)
 
 
 @pytest.mark.parametrize(
@@ -429,8 +435,9 @@ def test_reference_forward_matches_own_forward(kind, order, target_ndim):
     mine = own_forward(tensors, meta, X)
     ref = reference_forward(data, X)
     assert set(mine) == set(ref)
+    tol = forward_bounds(data, X)
     for key in mine:
-        assert_close(ref[key], mine[key])
+        assert_close(ref[key], mine[key], tol[key])
 
 
 @pytest.mark.parametrize("order", [1, 2, 3])
@@ -438,13 +445,16 @@ def test_reference_forward_matches_own_forward(kind, order, target_ndim):
 def test_reference_forward_mixture_covariance_and_gate(order, target_ndim):
     est, X = fitted("tme", order, target_ndim)
     out = reference_forward(est.to_bytes(), X)
-    assert_close(out["covariance"], est.predict_covariance(X))
-    assert_close(out["gate"], est.gate_probabilities(X))
-    assert_close(out["experts"], est.predict_experts(X))
-    # the predictive covariance is symmetric positive semi-definite
+    tol = forward_bounds(est.to_bytes(), X)
+    assert_close(out["covariance"], est.predict_covariance(X), tol["covariance"])
+    assert_close(out["gate"], est.gate_probabilities(X), tol["gate"])
+    assert_close(out["experts"], est.predict_experts(X), tol["experts"])
+    # the predictive covariance is symmetric positive semi-definite, up to its
+    # rounding: asymmetry within the bound, eigenvalues within its norm (Weyl)
     cov = out["covariance"]
-    assert np.allclose(cov, np.swapaxes(cov, 1, 2))
-    assert np.all(np.linalg.eigvalsh(cov) > -1e-9 * np.abs(cov).max())
+    assert_close(cov, np.swapaxes(cov, 1, 2), tol["covariance"])
+    floor = np.linalg.norm(tol["covariance"], axis=(1, 2))
+    assert np.all(np.linalg.eigvalsh(cov) >= -floor[:, None])
 
 
 def test_reference_forward_accepts_path_and_model_file(tmp_path):
@@ -458,7 +468,7 @@ def test_reference_forward_accepts_path_and_model_file(tmp_path):
 
 
 def test_missing_input_mean_means_zero_centering():
-    """``input.mean`` is optional: absent means zeros (design.md section 4)."""
+    """``input.mean`` is optional: absent means zeros (docs/format.md, Tensors)."""
     tensors, meta = parts()
     del tensors["input.mean"]
     data = rebuild(tensors, meta)
@@ -467,9 +477,10 @@ def test_missing_input_mean_means_zero_centering():
     assert np.array_equal(m.input_mean, np.zeros(m.input_shape))
     _, X = fitted("tme", 2, 2)
     mine = own_forward(tensors, meta, X)
-    assert_close(reference_predict(data, X), mine["prediction"])
+    tol = forward_bounds(data, X)["prediction"]
+    assert_close(reference_predict(data, X), mine["prediction"], tol)
     loaded_pred = tme.io.from_model_file(m).predict(X)
-    assert_close(loaded_pred, mine["prediction"])
+    assert_close(loaded_pred, mine["prediction"], tol)
 
 
 def test_ridge_file_accepts_optional_noise_covariance():
@@ -478,7 +489,8 @@ def test_ridge_file_accepts_optional_noise_covariance():
     tensors["expert.0.covariance"] = np.array([[2.0, 0.3], [0.3, 1.0]])
     m = read_model(rebuild(tensors, meta))
     assert "expert.0.covariance" in m.tensors
-    assert_close(reference_predict(m, X), est.predict(X))
+    tol = forward_bounds(est.to_bytes(), X)["prediction"]
+    assert_close(reference_predict(m, X), est.predict(X), tol)
 
 
 # --------------------------------------------------------------- bytes and sources
@@ -563,45 +575,92 @@ def test_valid_base_file_is_accepted():
 
 def test_truncated_data_section():
     data = valid_tme_bytes()
-    assert_format_error(data[:-16], r"^file: .*safetensors")
+    err = assert_format_error(
+        data[:-16],
+        rf"^invalid model file: file is truncated: the header declares {len(data)} "
+        rf"bytes in all, found {len(data) - 16}$",
+    )
+    assert (err.kind, err.subject) == ("truncated", None)
 
 
 def test_truncated_inside_header():
     data = valid_tme_bytes()
-    assert_format_error(data[:40], r"^header: declared length")
+    (n,) = struct.unpack("<Q", data[:8])
+    err = assert_format_error(
+        data[:40],
+        rf"^invalid model file: header length: the file declares a {n}-byte header, "
+        r"but only 32 bytes follow the length prefix$",
+    )
+    assert (err.kind, err.subject) == ("header_length", None)
 
 
 @pytest.mark.parametrize("n", [0, 1, 7])
 def test_fewer_than_eight_bytes(n):
-    assert_format_error(b"\x01" * n, rf"^file: expected at least 8 bytes, found {n}")
+    err = assert_format_error(
+        b"\x01" * n,
+        r"^invalid model file: file is truncated: expected at least 8 bytes "
+        rf"\(the header length\), found {n}$",
+    )
+    assert (err.kind, err.subject) == ("truncated", None)
 
 
 def test_header_length_larger_than_file():
     header = b'{"__metadata__": {}}'
     data = struct.pack("<Q", len(header) + 100) + header
-    assert_format_error(data, rf"^header: declared length {len(header) + 100}")
+    err = assert_format_error(
+        data,
+        rf"^invalid model file: header length: the file declares a "
+        rf"{len(header) + 100}-byte header, but only {len(header)} bytes follow",
+    )
+    assert (err.kind, err.subject) == ("header_length", None)
 
 
 def test_header_length_beyond_cap():
     data = struct.pack("<Q", 2**63) + b"{}"
-    assert_format_error(data, r"^header: declared length .*cap")
+    cap = tme.io.limits()["max_header_bytes"]
+    err = assert_format_error(
+        data,
+        rf"^invalid model file: header length: expected at most {cap} bytes, "
+        rf"found {2**63}$",
+    )
+    assert (err.kind, err.subject) == ("header_too_large", None)
 
 
 def test_header_not_json():
-    assert_format_error(raw_file(b"this is not json"), r"^header: expected JSON")
+    err = assert_format_error(
+        raw_file(b"this is not json"),
+        r"^invalid model file: header: expected a safetensors JSON header, found ",
+    )
+    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_header_not_utf8():
-    assert_format_error(raw_file(b"\xff\xfe{\x00}"), r"^header: expected JSON")
+    err = assert_format_error(
+        raw_file(b"\xff\xfe{\x00}"),
+        r"^invalid model file: header: expected UTF-8 JSON, found invalid UTF-8",
+    )
+    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_header_json_but_not_object():
-    assert_format_error(raw_file(b"[1, 2, 3]"), r"^header: expected a JSON object")
+    err = assert_format_error(
+        raw_file(b"[1, 2, 3]"),
+        r"^invalid model file: header: expected a safetensors JSON header, "
+        r"found invalid type: sequence",
+    )
+    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_metadata_values_must_be_strings():
     header = json.dumps({"__metadata__": {"format": "tme", "n_experts": 2}}).encode()
-    assert_format_error(raw_file(header), r"^metadata: expected a map of strings")
+    # the safetensors header parser refuses it, so the message names the value and
+    # the expected type but not the key
+    err = assert_format_error(
+        raw_file(header),
+        r"^invalid model file: header: expected a safetensors JSON header, "
+        r"found invalid type: integer `2`, expected a string",
+    )
+    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_not_a_model_file_without_metadata():
@@ -621,16 +680,18 @@ def _edit_meta(**changes) -> bytes:
 
 def test_wrong_format():
     err = assert_format_error(
-        _edit_meta(format="onnx"), r"metadata `format`: expected 'tme'"
+        _edit_meta(format="onnx"), r'metadata `format`: expected "tme", found "onnx"$'
     )
-    assert "onnx" in str(err)
+    assert (err.kind, err.subject) == ("unknown_format", "format")
 
 
 def test_unknown_format_version():
     err = assert_format_error(
-        _edit_meta(format_version="2"), r"metadata `format_version`"
+        _edit_meta(format_version="2"),
+        r'metadata `format_version`: expected "1" \(the only version this reader '
+        r'knows\), found "2"$',
     )
-    assert "'2'" in str(err)
+    assert (err.kind, err.subject) == ("unsupported_version", "format_version")
 
 
 def test_missing_format_version():
@@ -643,16 +704,21 @@ def test_unknown_model_kind():
 
 
 def test_missing_n_outputs():
-    assert_format_error(
-        _edit_meta(n_outputs=None), r"metadata `n_outputs`.*found nothing"
+    err = assert_format_error(
+        _edit_meta(n_outputs=None),
+        r"metadata `n_outputs`: expected a string value, found none$",
     )
+    assert (err.kind, err.subject) == ("missing_metadata", "n_outputs")
 
 
 @pytest.mark.parametrize("value", ["two", "2.5", "", "0x2"])
 def test_non_integer_n_experts(value):
-    assert_format_error(
-        _edit_meta(n_experts=value), r"metadata `n_experts`: expected a decimal"
+    err = assert_format_error(
+        _edit_meta(n_experts=value),
+        r"metadata `n_experts`: expected a non-negative decimal integer, "
+        rf'found "{re.escape(value)}"$',
     )
+    assert (err.kind, err.subject) == ("invalid_metadata", "n_experts")
 
 
 def test_zero_n_experts():
@@ -695,34 +761,65 @@ def test_missing_required_tensor(name):
 
 
 @pytest.mark.parametrize(
-    ("name", "shape"),
-    [("expert.5.bias", (2,)), ("gate.factor.2", (2, 2, 3)), ("extra", (1,))],
+    ("name", "shape", "kind", "message"),
+    [
+        # an expert index >= n_experts is reported against the expert count
+        (
+            "expert.5.bias",
+            (2,),
+            "expert_count",
+            "expected experts numbered 0..=1 (metadata `n_experts` = 2), "
+            "found expert 5",
+        ),
+        (
+            "gate.factor.2",
+            (2, 2, 3),
+            "unexpected_tensor",
+            "not part of this model file (input_shape [3, 4] has 2 mode(s), "
+            "so factors are numbered 0..=1)",
+        ),
+        (
+            "extra",
+            (1,),
+            "unexpected_tensor",
+            "not part of this model file (format v1 defines `input.mean`",
+        ),
+    ],
+    ids=["expert.5.bias", "gate.factor.2", "extra"],
 )
-def test_unexpected_extra_tensor(name, shape):
+def test_unexpected_extra_tensor(name, shape, kind, message):
     tensors, meta = parts()
     tensors[name] = np.ones(shape)
-    err = assert_format_error(rebuild(tensors, meta), rf"tensor `{re.escape(name)}`")
-    assert "not part of" in str(err)
+    err = assert_format_error(
+        rebuild(tensors, meta), rf"tensor `{re.escape(name)}`: {re.escape(message)}"
+    )
+    assert (err.kind, err.subject) == (kind, name)
 
 
 @pytest.mark.parametrize(
-    ("name", "new_shape"),
+    ("name", "new_shape", "kind"),
     [
-        ("expert.0.factor.1", lambda s: (s[0], s[1], s[2] + 1)),
-        ("gate.factor.0", lambda s: (s[0] + 1, s[1], s[2])),
-        ("expert.1.bias", lambda s: (s[0] + 1,)),
-        ("input.mean", lambda s: (s[1], s[0])),
-        ("expert.0.covariance", lambda s: (s[0], s[1] + 1)),
+        ("expert.0.factor.1", lambda s: (s[0], s[1], s[2] + 1), "shape"),
+        # a gate's leading dimension is the number of experts
+        ("gate.factor.0", lambda s: (s[0] + 1, s[1], s[2]), "expert_count"),
+        ("expert.1.bias", lambda s: (s[0] + 1,), "shape"),
+        ("input.mean", lambda s: (s[1], s[0]), "shape"),
+        ("expert.0.covariance", lambda s: (s[0], s[1] + 1), "shape"),
     ],
 )
-def test_wrong_tensor_shape(name, new_shape):
+def test_wrong_tensor_shape(name, new_shape, kind):
     tensors, meta = parts()
     shape = tensors[name].shape
     tensors[name] = np.ones(new_shape(shape))
     err = assert_format_error(rebuild(tensors, meta), rf"tensor `{re.escape(name)}`")
+    assert (err.kind, err.subject) == (kind, name)
     message = str(err)
-    assert str(list(new_shape(shape))) in message  # found
-    assert str(list(shape)) in message  # expected
+    # mode 0 defines the rank, so its expected shape reads [K, R, I_0]
+    dims = [
+        "R" if name.endswith(".factor.0") and i == 1 else d for i, d in enumerate(shape)
+    ]
+    assert f"expected shape [{', '.join(map(str, dims))}]" in message
+    assert message.endswith(f"found {list(new_shape(shape))}")
 
 
 def test_factor_with_wrong_number_of_dimensions():
@@ -787,10 +884,11 @@ def test_non_finite_value(name, index, value):
     tensors[name][index] = value
     flat = int(np.ravel_multi_index(index, tensors[name].shape))
     err = assert_format_error(
-        rebuild(tensors, meta), rf"tensor `{re.escape(name)}`: expected finite"
+        rebuild(tensors, meta), rf"tensor `{re.escape(name)}`: expected finite values"
     )
-    assert f"flat index {flat}" in str(err)
-    assert str(value) in str(err)
+    assert (err.kind, err.subject) == ("non_finite", name)
+    found = "NaN" if np.isnan(value) else str(value)  # as Rust prints an f64
+    assert str(err).endswith(f"found {found} at element {flat} (index {list(index)})")
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.int64, np.float16])
@@ -831,21 +929,33 @@ def test_absurd_dimensions_fail_fast_without_allocating():
     tracemalloc.start()
     start = time.perf_counter()
     try:
-        with pytest.raises(tme.ModelFormatError, match=r"cap") as info:
+        with pytest.raises(tme.ModelFormatError) as info:
             read_model(data)
         elapsed = time.perf_counter() - start
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert "input_shape" in str(info.value)
+    assert (info.value.kind, info.value.subject) == ("too_large", "input_shape")
+    cap = tme.io.limits()["max_inputs"]
+    assert str(info.value).endswith(
+        "metadata `input_shape`: number of inputs (product of the dimensions): "
+        f'expected at most {cap}, found "[100000, 100000]"'
+    )
     assert elapsed < 2.0
     assert peak < 50 * 2**20  # far below the 10**10 values declared
 
 
 def test_absurd_dimensions_many_modes():
+    # 12 modes (within the mode cap), each within the dimension cap: the product
+    # is over the input cap; the message quotes the value shortened
     data = _edit_meta(input_shape=json.dumps([1000] * 12))
-    with pytest.raises(tme.ModelFormatError, match=r"cap"):
-        read_model(data)
+    cap = tme.io.limits()["max_inputs"]
+    err = assert_format_error(
+        data,
+        r"metadata `input_shape`: number of inputs \(product of the dimensions\): "
+        rf'expected at most {cap}, found "\[1000, 1000, [0-9, ]*"\.\.\.$',
+    )
+    assert (err.kind, err.subject) == ("too_large", "input_shape")
 
 
 def test_trr_with_several_experts_rejected():
@@ -990,10 +1100,13 @@ def test_clone_of_loaded_model_refits_like_original(tmp_path, kind):
     _, y_ridge, labels, _, _ = dataset(2, 2)
     loaded = tme.load(est.save(tmp_path / "m.tme"))
     refit = clone(loaded).fit(X, y_ridge if kind == "trr" else labels)
+    # the same code on the same inputs with one BLAS thread (fit pins it): the
+    # same bits. Any tolerance would be what the fit's stopping rule allows two
+    # diverging runs, not a rounding bound (cf. test_reproducible_with_random_state)
     if kind == "trr":
-        assert_close(refit.predict(X), est.predict(X), rtol=1e-9)
+        np.testing.assert_array_equal(refit.predict(X), est.predict(X))
     else:
-        assert_close(refit.predict_proba(X), est.predict_proba(X), rtol=1e-9)
+        np.testing.assert_array_equal(refit.predict_proba(X), est.predict_proba(X))
 
 
 def test_input_shape_param_survives_round_trip(tmp_path):
@@ -1052,16 +1165,44 @@ def _rewrite_metadata(data: bytes, **changes: str) -> bytes:
 @pytest.mark.parametrize(
     ("kind", "key", "value", "match"),
     [
-        ("tme", "params", "[1, 2]", "metadata `params`: expected a JSON dict"),
-        ("tme", "fit_info", "[1]", "metadata `fit_info`: expected a JSON dict"),
+        (
+            "tme",
+            "params",
+            "[1, 2]",
+            'metadata `params`: expected a JSON object, found "[1, 2]"',
+        ),
+        (
+            "tme",
+            "fit_info",
+            "[1]",
+            'metadata `fit_info`: expected a JSON object, found "[1]"',
+        ),
         ("tme", "fit_info", "{", "metadata `fit_info`"),
-        ("tlr", "classes", "[5]", "metadata `classes`: expected a list of 2"),
+        (
+            "tlr",
+            "classes",
+            "[5]",
+            "metadata `classes`: expected 2 labels (metadata `n_experts`), "
+            'found 1 in "[5]"',
+        ),
         ("tlr", "classes", '{"a": 1}', "metadata `classes`: expected a JSON list"),
-        ("trr", "n_iter", "abc", "metadata `n_iter`: expected a decimal integer"),
+        (
+            "trr",
+            "n_iter",
+            "abc",
+            'metadata `n_iter`: expected a non-negative decimal integer, found "abc"',
+        ),
         ("trr", "target_ndim", "7", "metadata `target_ndim`"),
-        ("trr", "n_outputs", "+1", "metadata `n_outputs`: expected a decimal"),
-        ("trr", "n_outputs", " 1", "metadata `n_outputs`: expected a decimal"),
-        ("trr", "n_outputs", "01", "metadata `n_outputs`: expected a decimal"),
+        *[
+            (
+                "trr",
+                "n_outputs",
+                value,
+                "metadata `n_outputs`: expected a non-negative decimal integer, "
+                f'found "{value}"',
+            )
+            for value in ("+1", " 1", "01")
+        ],
     ],
 )
 def test_malformed_optional_metadata_is_a_format_error(
@@ -1078,8 +1219,9 @@ def test_malformed_optional_metadata_is_a_format_error(
     est.fit(X, (y > 0).astype(int) if kind == "tlr" else y)
     path = tmp_path / "m.tme"
     path.write_bytes(_rewrite_metadata(est.to_bytes(), **{key: value}))
-    with pytest.raises(tme.ModelFormatError, match=match):
+    with pytest.raises(tme.ModelFormatError, match=re.escape(match)) as info:
         tme.load(path)
+    assert (info.value.kind, info.value.subject) == ("invalid_metadata", key)
 
 
 def test_reader_uses_the_symmetric_part_of_a_covariance():

@@ -16,6 +16,7 @@ from .exceptions import (
     InputError,
     ModelFileNotFoundError,
     ModelFormatError,
+    PathError,
     TmeError,
     UnsupportedOperationError,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "InputError",
     "ModelFileNotFoundError",
     "ModelFormatError",
+    "PathError",
     "Predictor",
     "TensorLogisticRegression",
     "TensorMixtureOfExperts",

@@ -19,6 +19,10 @@ __all__ = [
     "LowPassFilter",
     "Predictor",
     "__version__",
+    "check_model_size",
+    "limits",
+    "read_model_bytes",
+    "read_model_path",
     "version",
 ]
 
@@ -33,6 +37,41 @@ def version() -> str:
     >>> _core.version() == _core.__version__
     True
     """
+
+class _ModelFileDict(TypedDict):
+    kind: Literal["tme", "trr", "tlr"]
+    input_shape: list[int]
+    n_experts: int
+    n_outputs: int
+    metadata: dict[str, str]
+    tensors: dict[str, NDArray[np.float64]]
+
+def read_model_bytes(data: bytes) -> _ModelFileDict:
+    """Reads and validates a model file from its bytes (format v1), without
+    folding it: the one reader of model files, used by :func:`tme.read_model`.
+
+    Raises ``tme.ModelFormatError`` (with ``kind`` and ``subject``) for a
+    malformed file."""
+
+def read_model_path(path: str | os.PathLike[str]) -> _ModelFileDict:
+    """Reads and validates a model file from disk (format v1), without folding
+    it. Raises ``tme.PathError`` for a path that is not a regular file (refused
+    before reading), ``tme.ModelFileNotFoundError`` for a missing one,
+    ``tme.ModelFormatError`` for a malformed or oversized one."""
+
+def limits() -> dict[str, int | float]:
+    """The caps of format v1 (``tme_core::limits``), by lower-case name."""
+
+def check_model_size(
+    kind: str,
+    input_shape: list[int],
+    n_experts: int,
+    n_outputs: int,
+    gate_rank: int | None,
+    expert_ranks: list[int],
+) -> None:
+    """Checks a model's sizes against the caps with the reader's own code; raises
+    ``tme.ModelFormatError`` naming the cap a file of this model would break."""
 
 @final
 class Predictor:

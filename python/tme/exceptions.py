@@ -12,6 +12,7 @@ __all__ = [
     "InputError",
     "ModelFileNotFoundError",
     "ModelFormatError",
+    "PathError",
     "TmeError",
     "UnsupportedOperationError",
 ]
@@ -25,12 +26,28 @@ class ModelFormatError(TmeError, ValueError):
     """A model file (or its bytes) is not a valid tme model file, format v1.
 
     The message names the tensor or metadata key, what was expected and what was
-    found.
+    found. Raised by the reader (the Rust core), it also carries ``kind``, which
+    check failed (``"invalid_metadata"``, ``"covariance"``, ``"too_large"``, ...:
+    docs/format.md lists them), and ``subject``, the tensor or key concerned (or
+    None).
     """
+
+    kind: str | None = None
+    subject: str | None = None
 
 
 class ModelFileNotFoundError(TmeError, FileNotFoundError):
     """A model file path does not exist."""
+
+
+class PathError(TmeError, OSError):
+    """A path names something tme cannot read or write there: not a regular file
+    (a directory, a FIFO, a device) where a file is read or replaced, an output
+    that is one of the inputs, or an output whose directory does not exist.
+
+    Nothing was read from it or written to it. The message names the path and
+    what it is.
+    """
 
 
 class InputError(TmeError, ValueError):

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
-import secrets
 import struct
 from dataclasses import dataclass, field
 from functools import reduce
@@ -18,10 +16,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from safetensors.numpy import load as _st_load
 from safetensors.numpy import save as _st_save
 
 from .exceptions import ModelFormatError
+from .files import write_atomic
 
 if TYPE_CHECKING:
     from ._core import Predictor
@@ -37,15 +35,6 @@ __all__ = [
 
 FORMAT_VERSION = "1"
 KINDS = ("tme", "trr", "tlr")
-# The caps of docs/format.md, the same in the Rust reader (tme_core::limits).
-#: Largest header accepted, in bytes.
-MAX_HEADER_BYTES = 16 * 2**20
-#: Largest folded model accepted: P * (K + K * D_out) float64 entries.
-MAX_DENSE_ENTRIES = 2**24
-#: Largest number of input modes, of experts or classes, of outputs, and rank.
-MAX_MODES, MAX_EXPERTS, MAX_OUTPUTS, MAX_RANK = 16, 256, 256, 256
-#: Covariance symmetry tolerance, relative to its largest absolute entry.
-SYMMETRY_RTOL = 1e-8
 
 PathLike = str | os.PathLike
 
@@ -108,32 +97,6 @@ def model_bytes(tensors: dict[str, NDArray], metadata: dict[str, str]) -> bytes:
     return struct.pack("<Q", len(text)) + text + raw[8 + n :]
 
 
-def write_atomic(path: PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` so that the file is either the old one or the
-    complete new one, never half-written. The file gets the permissions of a plain
-    ``open(path, "wb")`` (0o666 less the umask), not the temporary file's 0o600."""
-    target = Path(path)
-    # Not tempfile.mkstemp: its file is 0o600 whatever the umask. O_EXCL with mode
-    # 0o666 lets the kernel apply the umask, as for any new file.
-    while True:
-        tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp")
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            break
-        except FileExistsError:  # pragma: no cover - 48 random bits
-            continue
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
-
-
 class ModelFileMixin:
     """``to_bytes``/``save`` for the estimators; each supplies ``_model_tensors``."""
 
@@ -179,7 +142,11 @@ class ModelFileMixin:
             meta["target_ndim"] = str(self._y_ndim)  # type: ignore[attr-defined]
             meta["fit_info"] = json.dumps(
                 {
-                    "log_likelihood": [float(v) for v in self.log_likelihood_],  # type: ignore[attr-defined]
+                    # JSON has no NaN or infinity (the reader rejects them): null.
+                    "log_likelihood": [
+                        float(v) if np.isfinite(v) else None
+                        for v in self.log_likelihood_  # type: ignore[attr-defined]
+                    ],
                     "converged": bool(self.converged_),  # type: ignore[attr-defined]
                     "init": self.init_used_,  # type: ignore[attr-defined]
                 }
@@ -187,10 +154,10 @@ class ModelFileMixin:
         params = {}
         for key, value in self.get_params(deep=False).items():  # type: ignore[attr-defined]
             try:
-                json.dumps(value)
+                json.dumps(value, allow_nan=False)
                 params[key] = value
-            except TypeError:
-                params[key] = None  # e.g. a RandomState instance
+            except (TypeError, ValueError):
+                params[key] = None  # e.g. a RandomState instance, or a NaN
         meta.update(
             {
                 "format": "tme",
@@ -212,9 +179,28 @@ class ModelFileMixin:
         Returns
         -------
         bytes
+
+        Raises
+        ------
+        ModelFormatError
+            When the model breaks a cap of the format (a rank, a number of experts
+            or outputs, a size): the file would be refused by the reader, so it is
+            not written. The message names the cap.
         """
+        from ._core import read_model_bytes
+
         tensors, meta = self._model_tensors()
-        return model_bytes(tensors, meta)
+        data = model_bytes(tensors, meta)
+        # The writer refuses what the one reader refuses, with the reader's words.
+        try:
+            read_model_bytes(data)
+        except ModelFormatError as exc:
+            refused = ModelFormatError(
+                f"this model cannot be written as a format v1 file: {exc}"
+            )
+            refused.kind, refused.subject = exc.kind, exc.subject
+            raise refused from None
+        return data
 
     def to_predictor(self) -> Predictor:
         """The fitted model as a :class:`tme.Predictor` of the Rust core.
@@ -250,51 +236,34 @@ class ModelFileMixin:
 # --------------------------------------------------------------------------- reading
 
 
-def _fail(msg: str) -> ModelFormatError:
-    return ModelFormatError(msg)
+def limits() -> dict[str, int | float]:
+    """The caps of format v1, from the one reader (the Rust core).
 
+    Returns
+    -------
+    dict
+        ``max_modes``, ``max_inputs``, ``max_experts``, ``max_outputs``,
+        ``max_rank``, ``max_dense_entries``, ``max_load_work``, ``max_file_bytes``,
+        ``max_header_bytes``, ``max_tensor_elements``, ``symmetry_rtol``
+        (docs/format.md).
 
-def _parse_header(data: bytes) -> dict[str, Any]:
-    if len(data) < 8:
-        raise _fail(f"file: expected at least 8 bytes, found {len(data)}")
-    (n,) = struct.unpack("<Q", data[:8])
-    if n > MAX_HEADER_BYTES or n > len(data) - 8:
-        raise _fail(
-            f"header: declared length {n} bytes, but the file has {len(data) - 8} "
-            f"bytes after the length (cap {MAX_HEADER_BYTES})"
-        )
-    try:
-        header = json.loads(data[8 : 8 + n])
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise _fail(f"header: expected JSON, found undecodable bytes ({exc})") from None
-    if not isinstance(header, dict):
-        raise _fail(f"header: expected a JSON object, found {type(header).__name__}")
-    for name, info in header.items():
-        if name != "__metadata__" and isinstance(info, dict):
-            if info.get("dtype") != "F64":
-                raise _fail(
-                    f"tensor `{name}`: expected dtype F64, found {info.get('dtype')}"
-                )
-    return header
+    Examples
+    --------
+    >>> import tme
+    >>> tme.io.limits()["max_rank"]
+    256
+    """
+    from ._core import limits as core_limits
 
-
-def _meta_int(meta: dict[str, str], key: str, minimum: int) -> int:
-    raw = meta.get(key)
-    if raw is None:
-        raise _fail(f"metadata `{key}`: expected a decimal integer, found nothing")
-    # ASCII digits without sign, spaces or leading zeros, as the Rust reader insists
-    if re.fullmatch(r"0|[1-9][0-9]*", raw) is None:
-        raise _fail(f"metadata `{key}`: expected a decimal integer, found {raw!r}")
-    value = int(raw)
-    if value < minimum:
-        raise _fail(
-            f"metadata `{key}`: expected an integer >= {minimum}, found {value}"
-        )
-    return value
+    return dict(core_limits())
 
 
 def read_model(source: PathLike | bytes) -> ModelFile:
     """Read and validate a model file (format v1).
+
+    The file is read and validated by the Rust core, the one reader of model
+    files, so a file that :class:`tme.Predictor` accepts is accepted here and the
+    other way round.
 
     Parameters
     ----------
@@ -308,10 +277,14 @@ def read_model(source: PathLike | bytes) -> ModelFile:
     Raises
     ------
     FileNotFoundError
-        When the path does not exist.
+        When the path does not exist (``tme.ModelFileNotFoundError``).
+    tme.PathError
+        When the path is not a regular file (a directory, a FIFO, a device); it is
+        refused before anything is read from it.
     ModelFormatError
         When the content is not a valid model file; the message names the tensor
-        or key, the expected and the found value.
+        or key, the expected and the found value. A file over the size cap is
+        refused by its size, before it is read.
 
     Examples
     --------
@@ -321,156 +294,20 @@ def read_model(source: PathLike | bytes) -> ModelFile:
     >>> (m.kind, m.input_shape, m.n_outputs)
     ('trr', (2, 3), 1)
     """
-    data = (
-        bytes(source)
-        if isinstance(source, bytes | bytearray)
-        else Path(source).read_bytes()
+    from ._core import read_model_bytes, read_model_path
+
+    if isinstance(source, bytes | bytearray | memoryview):
+        raw = read_model_bytes(bytes(source))
+    else:
+        raw = read_model_path(os.fspath(source))
+    return ModelFile(
+        kind=raw["kind"],
+        input_shape=tuple(raw["input_shape"]),
+        n_experts=int(raw["n_experts"]),
+        n_outputs=int(raw["n_outputs"]),
+        tensors=dict(raw["tensors"]),
+        metadata=dict(raw["metadata"]),
     )
-    header = _parse_header(data)
-    meta = header.get("__metadata__") or {}
-    if not isinstance(meta, dict) or not all(isinstance(v, str) for v in meta.values()):
-        raise _fail("metadata: expected a map of strings to strings")
-    if meta.get("format") != "tme":
-        raise _fail(f"metadata `format`: expected 'tme', found {meta.get('format')!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise _fail(
-            f"metadata `format_version`: expected {FORMAT_VERSION!r}, found "
-            f"{meta.get('format_version')!r}"
-        )
-    kind = meta.get("model")
-    if kind not in KINDS:
-        raise _fail(f"metadata `model`: expected one of {KINDS}, found {kind!r}")
-    try:
-        shape_raw = json.loads(meta.get("input_shape", ""))
-    except json.JSONDecodeError:
-        shape_raw = None
-    if (
-        not isinstance(shape_raw, list)
-        or not shape_raw
-        or not all(
-            isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape_raw
-        )
-    ):
-        raise _fail(
-            "metadata `input_shape`: expected a JSON list of positive integers, "
-            f"found {meta.get('input_shape')!r}"
-        )
-    shape = tuple(shape_raw)
-    n_experts = _meta_int(meta, "n_experts", 1)
-    n_outputs = _meta_int(meta, "n_outputs", 0)
-    for what, value, cap in (
-        ("input_shape", len(shape), MAX_MODES),
-        ("n_experts", n_experts, MAX_EXPERTS),
-        ("n_outputs", n_outputs, MAX_OUTPUTS),
-    ):
-        if value > cap:
-            raise _fail(f"metadata `{what}`: expected at most {cap}, found {value}")
-    if kind == "trr" and n_experts != 1:
-        raise _fail(f"metadata `n_experts`: expected 1 for trr, found {n_experts}")
-    if kind == "tlr" and (n_outputs != 0 or n_experts < 2):
-        raise _fail(
-            "metadata: expected n_outputs = 0 and n_experts >= 2 for tlr, found "
-            f"n_outputs = {n_outputs}, n_experts = {n_experts}"
-        )
-    if kind != "tlr" and n_outputs < 1:
-        raise _fail(
-            f"metadata `n_outputs`: expected >= 1 for {kind}, found {n_outputs}"
-        )
-    p = int(np.prod(shape, dtype=object))
-    columns = (n_experts if kind != "trr" else 0) + (n_experts * n_outputs)
-    if p * columns > MAX_DENSE_ENTRIES:
-        raise _fail(
-            f"metadata: the folded model would hold {p * columns} values "
-            f"(input_shape {list(shape)}, n_experts {n_experts}, n_outputs "
-            f"{n_outputs}); the cap is {MAX_DENSE_ENTRIES}"
-        )
-    try:
-        tensors = _st_load(data)
-    except Exception as exc:  # the library raises its own SafetensorError
-        raise _fail(f"file: not a valid safetensors layout ({exc})") from None
-
-    expected = _expected_shapes(kind, shape, n_experts, n_outputs, tensors)
-    for name in sorted(tensors):
-        if name not in expected:
-            raise _fail(f"tensor `{name}`: not part of a {kind} model of this shape")
-    for name, (exp_shape, required) in expected.items():
-        arr = tensors.get(name)
-        if arr is None:
-            if required:
-                raise _fail(
-                    f"tensor `{name}`: expected shape {list(exp_shape)}, found nothing"
-                )
-            continue
-        if arr.dtype != np.float64:
-            raise _fail(f"tensor `{name}`: expected dtype F64, found {arr.dtype}")
-        if tuple(arr.shape) != exp_shape:
-            raise _fail(
-                f"tensor `{name}`: expected shape {list(exp_shape)}, "
-                f"found {list(arr.shape)}"
-            )
-        if not np.all(np.isfinite(arr)):
-            idx = int(np.flatnonzero(~np.isfinite(arr.reshape(-1)))[0])
-            raise _fail(
-                f"tensor `{name}`: expected finite values, found "
-                f"{arr.reshape(-1)[idx]} at flat index {idx}"
-            )
-    for name, arr in tensors.items():
-        if name.endswith("covariance"):
-            asym = float(np.abs(arr - arr.T).max())
-            if asym > SYMMETRY_RTOL * float(np.abs(arr).max()):
-                raise _fail(
-                    f"tensor `{name}`: expected a symmetric matrix, found an "
-                    f"asymmetry of {asym:.3g}"
-                )
-            tensors[name] = arr = 0.5 * (arr + arr.T)  # what the Rust reader uses
-            try:
-                np.linalg.cholesky(arr)
-            except np.linalg.LinAlgError:
-                raise _fail(
-                    f"tensor `{name}`: expected a positive definite matrix"
-                ) from None
-    return ModelFile(kind, shape, n_experts, n_outputs, dict(tensors), dict(meta))
-
-
-def _expected_shapes(
-    kind: str,
-    shape: tuple[int, ...],
-    k: int,
-    j: int,
-    tensors: dict[str, NDArray],
-) -> dict[str, tuple[tuple[int, ...], bool]]:
-    """Name -> (shape, required). Ranks are read from mode 0 and must agree."""
-
-    def rank_of(prefix: str) -> int:
-        first = tensors.get(f"{prefix}.factor.0")
-        if first is not None and first.ndim == 3 and first.shape[1] > MAX_RANK:
-            raise _fail(
-                f"tensor `{prefix}.factor.0`: expected a rank of at most {MAX_RANK}, "
-                f"found {first.shape[1]}"
-            )
-        if first is None or first.ndim != 3 or first.shape[1] < 1:
-            found = None if first is None else list(first.shape)
-            raise _fail(
-                f"tensor `{prefix}.factor.0`: expected shape "
-                f"[{k if prefix == 'gate' else j}, rank >= 1, {shape[0]}], "
-                f"found {found}"
-            )
-        return int(first.shape[1])
-
-    out: dict[str, tuple[tuple[int, ...], bool]] = {"input.mean": (shape, False)}
-    if kind in ("tme", "tlr"):
-        rg = rank_of("gate")
-        out["gate.bias"] = ((k,), True)
-        for d, i_d in enumerate(shape):
-            out[f"gate.factor.{d}"] = ((k, rg, i_d), True)
-    if kind in ("tme", "trr"):
-        for e in range(k):
-            re = rank_of(f"expert.{e}")
-            out[f"expert.{e}.bias"] = ((j,), True)
-            for d, i_d in enumerate(shape):
-                out[f"expert.{e}.factor.{d}"] = ((j, re, i_d), True)
-            out[f"expert.{e}.covariance"] = ((j, j), kind == "tme")
-    return out
 
 
 def load(path: PathLike) -> Any:
@@ -499,7 +336,11 @@ def load(path: PathLike) -> Any:
 
 
 def from_model_file(m: ModelFile) -> Any:
-    """Rebuild a fitted estimator from a validated :class:`ModelFile`."""
+    """Rebuild a fitted estimator from a validated :class:`ModelFile`.
+
+    The Rust reader has checked every informational key that this reads
+    (docs/format.md, "Informational metadata"), so this only parses them.
+    """
     from .logistic import TensorLogisticRegression
     from .mixture import TensorMixtureOfExperts
     from .ridge import TensorRidge
@@ -509,57 +350,39 @@ def from_model_file(m: ModelFile) -> Any:
         "tlr": TensorLogisticRegression,
         "tme": TensorMixtureOfExperts,
     }[m.kind]
-    params = _meta_json(m, "params", dict, {})
-    try:
-        est = cls(**{k: v for k, v in params.items() if k in cls().get_params()})
-        # JSON has no tuples: give sequence parameters back their tuple form.
-        est.set_params(
-            **{
-                k: tuple(v)
-                for k, v in est.get_params(deep=False).items()
-                if isinstance(v, list)
-            }
-        )
-    except (TypeError, ValueError) as exc:
-        raise _fail(
-            f"metadata `params`: not the estimator's parameters ({exc})"
-        ) from None
+    meta = m.metadata
+    params = json.loads(meta.get("params", "{}"))
+    known = cls().get_params()
+    # JSON has no tuples: give sequence parameters back their tuple form.
+    est = cls(
+        **{
+            k: tuple(v) if isinstance(v, list) else v
+            for k, v in params.items()
+            if k in known
+        }
+    )
     est.input_shape_ = m.input_shape
     est.n_features_in_ = int(np.prod(m.input_shape))
-    n_iter = _meta_int({"n_iter": m.metadata.get("n_iter", "0")}, "n_iter", 0)
+    n_iter = int(meta.get("n_iter", "0"))
     mean = m.input_mean
     if m.kind != "tlr":
-        raw = m.metadata.get("target_ndim", "2")
-        if raw not in ("1", "2") or (raw == "1" and m.n_outputs != 1):
-            raise _fail(
-                "metadata `target_ndim`: expected '2', or '1' with one output; "
-                f"found {raw!r} with {m.n_outputs} outputs"
-            )
-        est._y_ndim = int(raw)
+        est._y_ndim = int(meta.get("target_ndim", "2"))
     if m.kind == "tlr":
-        classes = _meta_json(m, "classes", list, list(range(m.n_experts)))
-        if len(classes) != m.n_experts or any(
-            isinstance(c, list | dict) for c in classes
-        ):
-            raise _fail(
-                f"metadata `classes`: expected a list of {m.n_experts} labels, "
-                f"found {m.metadata.get('classes')!r}"
-            )
-        est.classes_ = np.asarray(classes)
+        est.classes_ = _classes_array(
+            json.loads(meta["classes"])
+            if "classes" in meta
+            else list(range(m.n_experts))
+        )
         est.objective_ = float("nan")
         est._set_fitted(m.factors("gate"), m.tensors["gate.bias"], mean, n_iter)
     elif m.kind == "trr":
         est._set_fitted(m.factors("expert.0"), m.tensors["expert.0.bias"], mean, n_iter)
     else:
-        info = _meta_json(m, "fit_info", dict, {})
-        try:
-            est.log_likelihood_ = np.asarray(
-                info.get("log_likelihood", []), dtype=float
-            ).reshape(-1)
-        except (TypeError, ValueError):
-            raise _fail(
-                "metadata `fit_info`: expected `log_likelihood` to be a list of numbers"
-            ) from None
+        info = json.loads(meta.get("fit_info", "{}"))
+        est.log_likelihood_ = np.array(
+            [np.nan if v is None else v for v in info.get("log_likelihood", [])],
+            dtype=float,
+        )
         est.converged_ = bool(info.get("converged", False))
         est.init_used_ = str(info.get("init", "file"))
         est._set_fitted(
@@ -574,20 +397,20 @@ def from_model_file(m: ModelFile) -> Any:
     return est
 
 
-def _meta_json(m: ModelFile, key: str, kind: type, default: Any) -> Any:
-    """An optional JSON metadata value of the given type (``default`` if absent)."""
-    raw = m.metadata.get(key)
-    if raw is None:
-        return default
-    try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = None
-    if not isinstance(value, kind):
-        raise _fail(
-            f"metadata `{key}`: expected a JSON {kind.__name__}, found {raw[:80]!r}"
-        )
-    return value
+def _classes_array(classes: list[Any]) -> NDArray:
+    """Class labels as written (JSON numbers, strings or booleans) in the NumPy dtype
+    that holds them exactly: integers above 2**63 - 1 need uint64, which
+    ``np.asarray`` would turn into float64."""
+    if classes and all(isinstance(c, int) and not isinstance(c, bool) for c in classes):
+        if min(classes) >= 0 and max(classes) > np.iinfo(np.int64).max:
+            return np.array(classes, dtype=np.uint64)
+        if (
+            min(classes) < np.iinfo(np.int64).min
+            or max(classes) > np.iinfo(np.int64).max
+        ):
+            return np.array(classes, dtype=object)
+        return np.array(classes, dtype=np.int64)
+    return np.asarray(classes)
 
 
 # ---------------------------------------------------------------- reference forward

@@ -6,6 +6,7 @@ pub const USAGE: &str = "\
 usage: tme-bench (--model FILE | --synthetic I0xI1x... [--experts K] [--outputs D_OUT]
                   [--rank R] [--gate-rank R_G]) [--calls N] [--seed S] [--json]
        tme-bench control [--help] ...   (the control loop; see `tme-bench control --help`)
+       tme-bench load                   (load time of the largest files the caps allow)
 
   --model FILE        benchmark a model file (tme, trr or tlr, format v1)
   --synthetic SHAPE   benchmark a random tme model on inputs of this shape, e.g. 8x40

@@ -3,11 +3,13 @@
 //!
 //! `cargo run --release -p tme-bench -- --synthetic 8x40 --experts 6 --outputs 6 --rank 2`
 //! or `... -- --model FILE`; `--help` lists the options. `tme-bench control ...` times
-//! the control loop instead (`control.rs`). See README.md for what each figure means.
+//! the control loop instead (`control.rs`), `tme-bench load` the load time of the
+//! largest files the caps allow (`load.rs`). See README.md for what each figure means.
 
 mod alloc_count;
 mod args;
 mod control;
+mod load;
 mod machine;
 mod measure;
 mod report;
@@ -104,6 +106,13 @@ fn run() -> Result<(), String> {
                 .map_err(|a| format!("argument {a:?} is not valid UTF-8"))
         })
         .collect::<Result<Vec<_>, _>>()?;
+    if command.get(1).map(String::as_str) == Some("load") {
+        let text = load::run()?;
+        return std::io::stdout()
+            .lock()
+            .write_all(text.as_bytes())
+            .map_err(|e| format!("cannot write the report to stdout: {e}"));
+    }
     let args = match args::parse(command.iter().skip(1).cloned())? {
         Command::Help => {
             println!("{}", args::USAGE);

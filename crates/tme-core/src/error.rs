@@ -26,6 +26,14 @@ pub enum Error {
         /// The underlying I/O error; its [`kind`](std::io::Error::kind) is kept.
         source: io::Error,
     },
+    /// A path given as a model file (or a configuration) names something that is not a
+    /// regular file: a directory, a FIFO, a device. Nothing was read from it.
+    NotAFile {
+        /// The path that was given.
+        path: PathBuf,
+        /// What it is, e.g. `a FIFO`.
+        found: &'static str,
+    },
     /// The model file is malformed or not a tme model file (format v1).
     Format(FormatError),
     /// A caller passed a sample or an output buffer of the wrong length.
@@ -154,6 +162,11 @@ impl fmt::Display for Error {
             Error::Io { path, source } => {
                 write!(f, "cannot read `{}`: {source}", path.display())
             }
+            Error::NotAFile { path, found } => write!(
+                f,
+                "`{}`: expected a regular file, found {found}",
+                path.display()
+            ),
             Error::Format(e) => write!(f, "invalid model file: {e}"),
             Error::Shape {
                 argument,
@@ -254,6 +267,35 @@ pub enum FormatErrorKind {
     TooLarge,
     /// A covariance is not symmetric or not positive definite.
     Covariance,
+}
+
+impl FormatErrorKind {
+    /// The kind as a snake_case name (`"invalid_metadata"`, `"covariance"`, ...): what
+    /// the Python binding puts in `ModelFormatError.kind`, and what the malformed-file
+    /// corpus lists for each file.
+    pub fn name(self) -> &'static str {
+        match self {
+            FormatErrorKind::Truncated => "truncated",
+            FormatErrorKind::HeaderLength => "header_length",
+            FormatErrorKind::HeaderTooLarge => "header_too_large",
+            FormatErrorKind::InvalidHeader => "invalid_header",
+            FormatErrorKind::Layout => "layout",
+            FormatErrorKind::MissingMetadata => "missing_metadata",
+            FormatErrorKind::InvalidMetadata => "invalid_metadata",
+            FormatErrorKind::UnknownFormat => "unknown_format",
+            FormatErrorKind::UnsupportedVersion => "unsupported_version",
+            FormatErrorKind::UnknownModelKind => "unknown_model_kind",
+            FormatErrorKind::Dtype => "dtype",
+            FormatErrorKind::MissingTensor => "missing_tensor",
+            FormatErrorKind::UnexpectedTensor => "unexpected_tensor",
+            FormatErrorKind::Shape => "shape",
+            FormatErrorKind::RankMismatch => "rank_mismatch",
+            FormatErrorKind::ExpertCount => "expert_count",
+            FormatErrorKind::NonFinite => "non_finite",
+            FormatErrorKind::TooLarge => "too_large",
+            FormatErrorKind::Covariance => "covariance",
+        }
+    }
 }
 
 /// Details of a malformed model file: a [`FormatErrorKind`], the tensor or metadata

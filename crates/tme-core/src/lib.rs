@@ -97,6 +97,7 @@
 
 pub mod control;
 mod error;
+mod files;
 mod finite;
 mod format;
 mod kernel;
@@ -105,7 +106,7 @@ pub mod naive;
 mod predict;
 
 pub use error::{Error, FormatError, FormatErrorKind, Length};
-pub use format::limits;
+pub use format::{check_model_size, limits, ModelFile};
 pub use kernel::Kernel;
 pub use model::{CpFactors, Expert, Gate, Model, ModelKind};
 pub use predict::{Parallelism, Predictor};

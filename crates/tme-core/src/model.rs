@@ -1,13 +1,15 @@
 //! The validated model: kind, input shape, K, D_out, the CP factors as read from the file,
 //! and the dense weights folded from them at load time (one matrix for gate and experts, f64 and f32).
 
+use std::collections::BTreeMap;
 use std::fmt;
-use std::fs::File;
-use std::io::Read;
 use std::path::Path;
 
-use crate::error::{Error, FormatErrorKind};
-use crate::format::{self, dense_columns, limits};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+use crate::error::Error;
+use crate::format::{self, dense_columns, ModelFile};
 use crate::kernel::{round_up, AlignedBuf, LANES_F32, LANES_F64};
 
 /// The three kinds of model a file can hold.
@@ -203,6 +205,7 @@ pub struct Model {
     input_mean: Option<Vec<f64>>,
     gate: Option<Gate>,
     experts: Vec<Expert>,
+    metadata: BTreeMap<String, String>,
     pub(crate) dense: Dense,
 }
 
@@ -226,55 +229,35 @@ impl Model {
     /// Every defect is an [`Error::Format`] naming the tensor or metadata key; no input
     /// makes this panic or allocate more than the [`limits`](crate::limits) allow.
     pub fn from_bytes(bytes: &[u8]) -> Result<Model, Error> {
-        let parsed = format::parse(bytes)?;
-        let dense = fold(&parsed);
-        Ok(Model {
-            kind: parsed.kind,
-            input_shape: parsed.input_shape,
-            n_inputs: parsed.n_inputs,
-            n_experts: parsed.n_experts,
-            n_outputs: parsed.n_outputs,
-            input_mean: parsed.input_mean,
-            gate: parsed.gate,
-            experts: parsed.experts,
-            dense,
-        })
+        Ok(Model::from_file(format::parse(bytes)?))
     }
 
     /// Reads a model file from disk and loads it as [`Model::from_bytes`] does.
     ///
     /// A file that cannot be read is an [`Error::Io`] keeping the
-    /// [`std::io::ErrorKind`] (e.g. `NotFound`); a file larger than
-    /// [`MAX_FILE_BYTES`](crate::limits::MAX_FILE_BYTES) is refused before it is read.
+    /// [`std::io::ErrorKind`] (e.g. `NotFound`); a path that is not a regular file (a
+    /// directory, FIFO or device) is an [`Error::NotAFile`], refused before anything is
+    /// read; a file larger than [`MAX_FILE_BYTES`](crate::limits::MAX_FILE_BYTES) is
+    /// refused by its size, before it is read.
     pub fn load(path: impl AsRef<Path>) -> Result<Model, Error> {
-        let path = path.as_ref();
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = File::open(path).map_err(io)?;
-        let declared = file.metadata().map_err(io)?.len();
-        let too_large = |found: u64| {
-            Error::format(
-                FormatErrorKind::TooLarge,
-                None,
-                format!(
-                    "file size: expected at most {} bytes, found {found}",
-                    limits::MAX_FILE_BYTES
-                ),
-            )
-        };
-        if declared > limits::MAX_FILE_BYTES {
-            return Err(too_large(declared));
+        Model::from_bytes(&format::read_file(path.as_ref())?)
+    }
+
+    /// Folds a validated [`ModelFile`] for prediction.
+    pub fn from_file(file: ModelFile) -> Model {
+        let dense = fold(&file);
+        Model {
+            kind: file.kind,
+            input_shape: file.input_shape,
+            n_inputs: file.n_inputs,
+            n_experts: file.n_experts,
+            n_outputs: file.n_outputs,
+            input_mean: file.input_mean,
+            gate: file.gate,
+            experts: file.experts,
+            metadata: file.metadata,
+            dense,
         }
-        let mut bytes = Vec::with_capacity(declared as usize);
-        file.take(limits::MAX_FILE_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(io)?;
-        if bytes.len() as u64 > limits::MAX_FILE_BYTES {
-            return Err(too_large(bytes.len() as u64));
-        }
-        Model::from_bytes(&bytes)
     }
 
     /// The kind of model (tme, trr or tlr).
@@ -320,6 +303,11 @@ impl Model {
         self.gate.as_ref()
     }
 
+    /// Every metadata entry of the file it was loaded from (see [`ModelFile::metadata`]).
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        &self.metadata
+    }
+
     /// The experts (K for tme, 1 for trr, none for tlr).
     pub fn experts(&self) -> &[Expert] {
         &self.experts
@@ -356,37 +344,64 @@ impl Model {
     }
 }
 
-/// Adds the dense form of tensor `t` of `factors` into column `col` of `w` (row-major,
-/// `stride` entries a row). vec(a_0 o ... o a_{D-1}) = kron(a_0, ..., a_{D-1}) in C order.
+/// Writes the dense form of tensor `t` of `factors` into `dense` (length P, C order):
+/// vec(sum_r a_r^(0) o ... o a_r^(D-1)) = sum_r kron(a_r^(0), ..., a_r^(D-1)).
+///
+/// Seen as a matrix of shape (P / I_last, I_last), the tensor is K F^T: K (P / I_last x
+/// R) holds the Khatri-Rao products of the first D - 1 modes' vectors, one column per
+/// rank-one term, F (I_last x R) the last mode's. So folding is one GEMM after building
+/// K, instead of R passes over P entries. `prefix` and `next` are scratch space.
 fn fold_tensor(
     factors: &CpFactors,
     t: usize,
-    col: usize,
-    w: &mut [f64],
-    stride: usize,
-    a: &mut Vec<f64>,
-    b: &mut Vec<f64>,
+    dense: &mut [f64],
+    prefix: &mut Vec<f64>,
+    next: &mut Vec<f64>,
 ) {
-    for r in 0..factors.rank() {
-        a.clear();
-        a.extend_from_slice(factors.vector(0, t, r).unwrap_or(&[]));
-        for d in 1..factors.n_modes() {
-            let v = factors.vector(d, t, r).unwrap_or(&[]);
-            b.clear();
-            for &ai in a.iter() {
-                b.extend(v.iter().map(|&vj| ai * vj));
+    let rank = factors.rank();
+    let shape = factors.input_shape();
+    let (last_mode, last) = (shape.len() - 1, shape[shape.len() - 1]);
+    let rows = dense.len() / last;
+    // prefix: row-major (rows_so_far x rank), row i, column r = product of the first
+    // modes' entries of term r at the multi-index i.
+    prefix.clear();
+    prefix.resize(rank, 1.0);
+    let mut rows_so_far = 1;
+    for (d, &dim) in shape[..last_mode].iter().enumerate() {
+        // The (rank x dim) block of tensor t in factor d, as stored.
+        let block = factors
+            .factor(d)
+            .and_then(|f| f.get(t * rank * dim..(t + 1) * rank * dim))
+            .unwrap_or(&[]);
+        next.clear();
+        next.resize(rows_so_far * dim * rank, 0.0);
+        for (i, row) in prefix.chunks_exact(rank).enumerate() {
+            for j in 0..dim {
+                let out = &mut next[(i * dim + j) * rank..(i * dim + j + 1) * rank];
+                for (r, (o, &p)) in out.iter_mut().zip(row).enumerate() {
+                    *o = p * block.get(r * dim + j).copied().unwrap_or(0.0);
+                }
             }
-            std::mem::swap(a, b);
         }
-        for (row, &ap) in w.chunks_exact_mut(stride).zip(a.iter()) {
-            row[col] += ap;
-        }
+        std::mem::swap(prefix, next);
+        rows_so_far *= dim;
     }
+    debug_assert_eq!(rows_so_far, rows);
+    // F^T as stored: the (rank x I_last) block of tensor t of the last factor.
+    let f = factors
+        .factor(last_mode)
+        .and_then(|f| f.get(t * rank * last..(t + 1) * rank * last))
+        .unwrap_or(&[]);
+    let lhs = MatRef::from_row_major_slice(prefix, rows, rank);
+    let rhs = MatRef::from_row_major_slice(f, rank, last);
+    let dst = MatMut::from_row_major_slice_mut(dense, rows, last);
+    // Loading runs once, before any real-time work: one thread, as everywhere in the core.
+    matmul(dst, Accum::Replace, lhs, rhs, 1.0, Par::Seq);
 }
 
 /// Folds all CP tensors into the dense matrix, and the centering into the bias.
 /// Sizes were bounded by the format checks (P * C <= MAX_DENSE_ENTRIES).
-fn fold(parsed: &format::Parsed) -> Dense {
+fn fold(parsed: &ModelFile) -> Dense {
     let p = parsed.n_inputs;
     let k = parsed.n_experts;
     let n_out = parsed.n_outputs;
@@ -395,19 +410,25 @@ fn fold(parsed: &format::Parsed) -> Dense {
     let stride32 = round_up(n_columns, LANES_F32);
     let mut w64 = AlignedBuf::<f64>::zeroed(p * stride64);
     let mut bias_raw = vec![0.0; n_columns];
-    let (mut a, mut b) = (Vec::with_capacity(p), Vec::with_capacity(p));
+    let (mut dense, mut prefix, mut next) = (vec![0.0; p], Vec::new(), Vec::new());
     let w = w64.as_mut_slice();
     let mut col = 0;
+    let mut put = |factors: &CpFactors, t: usize, col: usize, w: &mut [f64]| {
+        fold_tensor(factors, t, &mut dense, &mut prefix, &mut next);
+        for (row, &v) in w.chunks_exact_mut(stride64).zip(&dense) {
+            row[col] = v;
+        }
+    };
     if let Some(gate) = &parsed.gate {
         for t in 0..k {
-            fold_tensor(gate.factors(), t, col, w, stride64, &mut a, &mut b);
+            put(gate.factors(), t, col, w);
             bias_raw[col] = gate.bias()[t];
             col += 1;
         }
     }
     for expert in &parsed.experts {
         for j in 0..n_out {
-            fold_tensor(expert.factors(), j, col, w, stride64, &mut a, &mut b);
+            put(expert.factors(), j, col, w);
             bias_raw[col] = expert.bias()[j];
             col += 1;
         }
@@ -455,16 +476,12 @@ mod tests {
         let f0 = vec![1.0, 2.0, /* r=1 */ -1.0, 0.5];
         let f1 = vec![1.0, 10.0, 100.0, /* r=1 */ 3.0, 0.0, -2.0];
         let cp = CpFactors::new(1, 2, vec![2, 3], vec![f0, f1]);
-        let stride = 4;
-        let mut w = vec![0.0; 6 * stride];
+        let mut w = vec![f64::NAN; 6];
         let (mut a, mut b) = (Vec::new(), Vec::new());
-        fold_tensor(&cp, 0, 1, &mut w, stride, &mut a, &mut b);
+        fold_tensor(&cp, 0, &mut w, &mut a, &mut b);
         // W[i, j] = 1*[1,10,100][j] * [1,2][i] + [-1,0.5][i] * [3,0,-2][j]
         let expected = [1.0 - 3.0, 10.0, 100.0 + 2.0, 2.0 + 1.5, 20.0, 200.0 - 1.0];
-        for (p, e) in expected.iter().enumerate() {
-            assert_eq!(w[p * stride + 1], *e, "entry {p}");
-            assert_eq!(w[p * stride], 0.0);
-        }
+        assert_eq!(w, expected);
     }
 
     #[test]

@@ -370,8 +370,18 @@ fn load_from_disk_and_missing_file() {
     assert_eq!(err.io_kind(), Some(std::io::ErrorKind::NotFound));
     assert!(matches!(&err, Error::Io { path, .. } if path == &missing));
     assert!(err.to_string().contains("does-not-exist.safetensors"));
-    // A directory is not a model file either.
-    assert!(matches!(Model::load(&dir), Err(Error::Io { .. })));
+    // A directory is not a model file either, and it says so.
+    let err = Model::load(&dir).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            Error::NotAFile {
+                found: "a directory",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     // A malformed file on disk is a format error, not an I/O error.
     std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
     assert!(matches!(Model::load(&path), Err(Error::Format(_))));
@@ -450,4 +460,54 @@ fn batch_reports_the_first_bad_input_wherever_it_is() {
             assert!(ys[row * len..].iter().all(|&v| v == SENTINEL));
         }
     }
+}
+
+/// A FIFO would block `open` until a writer came, and a device such as /dev/zero never
+/// ends: both are refused by their type, before anything is read.
+#[cfg(unix)]
+#[test]
+fn non_regular_paths_are_refused_before_reading() {
+    let dir = std::env::temp_dir().join(format!("tme-core-fifo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("model.fifo");
+    let status = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo runs");
+    assert!(status.success());
+    let err = Model::load(&fifo).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            Error::NotAFile {
+                found: "a FIFO",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("model.fifo"), "{err}");
+    let err = tme_core::control::ControlConfig::load(&fifo).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            Error::NotAFile {
+                found: "a FIFO",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    let err = Model::load("/dev/zero").unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            Error::NotAFile {
+                found: "a character device",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

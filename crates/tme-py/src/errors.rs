@@ -18,6 +18,7 @@ enum Class {
     Input,
     ModelFileNotFound,
     Config,
+    Path,
 }
 
 impl Class {
@@ -28,6 +29,7 @@ impl Class {
             Class::Input => "InputError",
             Class::ModelFileNotFound => "ModelFileNotFoundError",
             Class::Config => "ConfigError",
+            Class::Path => "PathError",
         }
     }
 
@@ -37,7 +39,8 @@ impl Class {
     /// (a broken installation) degrades to the builtin base class instead, so no panic
     /// can reach Python.
     fn get(self, py: Python<'_>) -> Bound<'_, PyType> {
-        static CLASSES: [PyOnceLock<Py<PyType>>; 5] = [
+        static CLASSES: [PyOnceLock<Py<PyType>>; 6] = [
+            PyOnceLock::new(),
             PyOnceLock::new(),
             PyOnceLock::new(),
             PyOnceLock::new(),
@@ -50,6 +53,7 @@ impl Class {
                 Class::Tme => py.get_type::<PyRuntimeError>(),
                 Class::ModelFormat | Class::Input | Class::Config => py.get_type::<PyValueError>(),
                 Class::ModelFileNotFound => py.get_type::<PyFileNotFoundError>(),
+                Class::Path => py.get_type::<PyOSError>(),
             },
         }
     }
@@ -103,6 +107,8 @@ pub(crate) struct Context<'a> {
 /// - `Io` NotFound -> `tme.ModelFileNotFoundError` (a FileNotFoundError), other `Io` ->
 ///   `OSError` (which picks its subclass from the errno, e.g. PermissionError), with
 ///   `errno`, `strerror` and `filename` set;
+/// - `NotAFile` (a directory, FIFO or device given as a file) -> `tme.PathError` (an
+///   OSError);
 /// - `Shape`, `NonFinite`, `Overflow` -> `tme.InputError` (a ValueError);
 /// - `Config` -> `tme.ConfigError` (a ValueError);
 /// - `Unsupported` and anything added later -> `tme.TmeError` (see [`unsupported_class`]).
@@ -124,8 +130,19 @@ impl<'a> TmeError<'a> {
     pub(crate) fn into_pyerr(self, py: Python<'_>) -> PyErr {
         let TmeError { error, context } = self;
         match &error {
-            Error::Format(_) => Class::ModelFormat.err(py, error.to_string()),
+            Error::Format(e) => {
+                let err = Class::ModelFormat.err(py, error.to_string());
+                // Which check failed and on what, for code that handles errors by kind.
+                let value = err.value(py);
+                let kind = value.setattr("kind", e.kind().name());
+                let subject = value.setattr("subject", e.subject());
+                match kind.and(subject) {
+                    Ok(()) => err,
+                    Err(set_failed) => set_failed,
+                }
+            }
             Error::Io { path, source } => io_error(py, path.as_os_str(), source, FileKind::Model),
+            Error::NotAFile { .. } => Class::Path.err(py, error.to_string()),
             Error::Shape { .. } => Class::Input.err(py, error.to_string()),
             Error::NonFinite {
                 argument,

@@ -4,6 +4,7 @@
 //! - `errors`: the one conversion from core errors to Python exceptions;
 //! - `arrays`: NumPy input (borrowed or converted once) and output (`out=` buffers);
 //! - `gil`: the one helper that releases the GIL around long calls;
+//! - `model_file`: the one reader of model files, handing their content to `tme.io`;
 //! - `predictor`: the `Predictor` class;
 //! - `control`: the control-loop classes (`ControlConfig`, `LowPassFilter`,
 //!   `CommandMapper`, `Controller`, `Command`), exposed as `tme.control`.
@@ -16,6 +17,7 @@ mod arrays;
 mod control;
 mod errors;
 mod gil;
+mod model_file;
 mod predictor;
 
 /// Version of the compiled core (equals the Python package version).
@@ -28,6 +30,10 @@ fn version() -> &'static str {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add("__version__", tme_core::version())?;
+    m.add_function(wrap_pyfunction!(model_file::read_model_bytes, m)?)?;
+    m.add_function(wrap_pyfunction!(model_file::read_model_path, m)?)?;
+    m.add_function(wrap_pyfunction!(model_file::limits, m)?)?;
+    m.add_function(wrap_pyfunction!(model_file::check_model_size, m)?)?;
     m.add_class::<predictor::Predictor>()?;
     m.add_class::<control::ControlConfig>()?;
     m.add_class::<control::Command>()?;

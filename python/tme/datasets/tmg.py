@@ -102,9 +102,10 @@ MOVEMENTS = (
     "index_flexion",
     "little_finger_flexion",
 )
-#: Movements of the teleoperation study (design.md section 5), in the order of the
-#: stimulus columns and of the model outputs: wrist flexion / extension drive the arm
-#: forward / backward, power grasp / fingers extension close / open the hand.
+#: Movements of the teleoperation study (docs/sources.md#teleoperation), in the
+#: order of the stimulus columns and of the model outputs: wrist flexion / extension
+#: drive the arm forward / backward, power grasp / fingers extension close / open
+#: the hand.
 TELEOP_MOVEMENTS = (
     "wrist_flexion",
     "wrist_extension",
@@ -334,7 +335,7 @@ class Protocol:
 OFFLINE_PROTOCOL = Protocol(
     MOVEMENTS, TRANSITION_S, ACTIVATION_S, RELAXATION_S, N_REPETITIONS
 )
-#: The teleoperation training protocol (design.md section 5): the four
+#: The teleoperation training protocol (docs/sources.md#teleoperation): the four
 #: :data:`TELEOP_MOVEMENTS`, 2 s transitions, 6 s activation, 4 s relaxation.
 TELEOP_PROTOCOL = Protocol(TELEOP_MOVEMENTS, 2.0, ACTIVATION_S, RELAXATION_S, 3)
 

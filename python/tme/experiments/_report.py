@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
-from ..io import write_atomic
+from ..files import write_atomic
 
 T = TypeVar("T")
 

@@ -61,7 +61,7 @@ BIC, ``n_iter_``, convergence, fit time
     (e.g. :class:`sklearn.exceptions.ConvergenceWarning`) are recorded, not raised.
 
 The authors' code has known defects that are **not** reproduced here (see
-``/work/shared/design.md`` section 5): the ME RMSE without its square root, the
+docs/sources.md, "The authors' public code"): the ME RMSE without its square root, the
 TLR objective and gradient that disagree, and others; our numbers are therefore not
 theirs. Rerun on this machine, their code gave (their metric, N = 1000, noise 10 %,
 lambda 0.1): ME 0.302; TME (1, 1) 0.223, (2, 2) 0.117, (3, 3) 0.178.

@@ -1,8 +1,6 @@
 //! The control configuration: a small JSON document, read key by key from serde_json's
 //! `Value` (not derived) so that every error names the key path, the expected and the found value.
 
-use std::fs::File;
-use std::io::Read;
 use std::path::Path;
 
 use serde_json::{Map, Value};
@@ -386,26 +384,18 @@ impl ControlConfig {
 
     /// Reads a configuration file and parses it as [`from_json`](ControlConfig::from_json)
     /// does. A file that cannot be read is an [`Error::Io`] (keeping the
-    /// [`std::io::ErrorKind`]); one over [`MAX_CONFIG_BYTES`] or not UTF-8 is an
-    /// [`Error::Config`].
+    /// [`std::io::ErrorKind`]); a path that is not a regular file is an
+    /// [`Error::NotAFile`], refused before reading; one over [`MAX_CONFIG_BYTES`] or not
+    /// UTF-8 is an [`Error::Config`].
     pub fn load(path: impl AsRef<Path>) -> Result<ControlConfig, Error> {
         let path = path.as_ref();
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = File::open(path).map_err(io)?;
-        let mut bytes = Vec::new();
-        file.take(MAX_CONFIG_BYTES + 1)
-            .read_to_end(&mut bytes)
-            .map_err(io)?;
-        if bytes.len() as u64 > MAX_CONFIG_BYTES {
-            return Err(Error::config(
+        let bytes = crate::files::read_regular(path, MAX_CONFIG_BYTES, |found| {
+            Error::config(
                 "",
                 format!("a file of at most {MAX_CONFIG_BYTES} bytes"),
-                format!("a larger file `{}`", path.display()),
-            ));
-        }
+                format!("a file of {found} bytes, `{}`", path.display()),
+            )
+        })?;
         let text = String::from_utf8(bytes).map_err(|e| {
             Error::config(
                 "",

@@ -237,8 +237,11 @@ pub fn model_file(spec: &Spec) -> FileSpec {
         .set_meta("n_experts", &k.to_string())
         .set_meta("n_outputs", &d_out.to_string())
         .set_meta("producer", "tme tests")
-        .set_meta("classes", "[\"a\", \"b\"]")
         .set_meta("params", "{\"lambda\": 0.1}");
+    if spec.kind == "tlr" {
+        let labels: Vec<String> = (0..k).map(|c| format!("\"class {c}\"")).collect();
+        f.set_meta("classes", &format!("[{}]", labels.join(", ")));
+    }
     if spec.mean {
         f.push(f64_tensor("input.mean", shape, &rng.vec(spec.n_inputs())));
     }

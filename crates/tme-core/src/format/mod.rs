@@ -1,13 +1,15 @@
 //! Parsing and validation of the model file (format v1): one safetensors file, F64 tensors.
 //! The safetensors crate checks the byte layout; everything about values and model consistency is checked here.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 use safetensors::tensor::{Dtype, SafeTensorError, TensorView};
 use safetensors::SafeTensors;
 
 use crate::error::{Error, FormatErrorKind as K};
 use crate::model::{CpFactors, Expert, Gate, ModelKind};
+
+mod informational;
 
 /// Caps on what a model file may declare. A file is untrusted input: these bound every
 /// allocation and every loop that a file can cause, so a hostile file gets a clean
@@ -48,17 +50,88 @@ pub mod limits {
 
 use limits::*;
 
-/// The validated content of a model file, before folding.
-#[derive(Debug)]
-pub(crate) struct Parsed {
-    pub kind: ModelKind,
-    pub input_shape: Vec<usize>,
-    pub n_inputs: usize,
-    pub n_experts: usize,
-    pub n_outputs: usize,
-    pub input_mean: Option<Vec<f64>>,
-    pub gate: Option<Gate>,
-    pub experts: Vec<Expert>,
+/// The validated content of a model file, before folding: what the file holds, in the
+/// file's own layout. [`Model`](crate::Model) folds it for prediction; the Python side
+/// rebuilds its estimators from it.
+#[derive(Debug, Clone)]
+pub struct ModelFile {
+    pub(crate) kind: ModelKind,
+    pub(crate) input_shape: Vec<usize>,
+    pub(crate) n_inputs: usize,
+    pub(crate) n_experts: usize,
+    pub(crate) n_outputs: usize,
+    pub(crate) input_mean: Option<Vec<f64>>,
+    pub(crate) gate: Option<Gate>,
+    pub(crate) experts: Vec<Expert>,
+    pub(crate) metadata: BTreeMap<String, String>,
+}
+
+impl ModelFile {
+    /// Parses and validates a model file held in memory, without folding it.
+    ///
+    /// Every defect is an [`Error::Format`] naming the tensor or metadata key.
+    pub fn from_bytes(bytes: &[u8]) -> Result<ModelFile, Error> {
+        parse(bytes)
+    }
+
+    /// Reads a model file from disk (see [`read_file`]) and validates it.
+    pub fn load(path: impl AsRef<std::path::Path>) -> Result<ModelFile, Error> {
+        parse(&read_file(path.as_ref())?)
+    }
+
+    /// The kind of model (tme, trr or tlr).
+    pub fn kind(&self) -> ModelKind {
+        self.kind
+    }
+
+    /// The shape of one input sample (I_0, ..., I_{D-1}).
+    pub fn input_shape(&self) -> &[usize] {
+        &self.input_shape
+    }
+
+    /// K: the number of experts (tme; 1 for trr) or of classes (tlr).
+    pub fn n_experts(&self) -> usize {
+        self.n_experts
+    }
+
+    /// D_out, the number of regression outputs (0 for tlr).
+    pub fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+
+    /// The input centering (flattened, length P), if the file has `input.mean`.
+    pub fn input_mean(&self) -> Option<&[f64]> {
+        self.input_mean.as_deref()
+    }
+
+    /// The gate (tme) or classifier (tlr); `None` for trr.
+    pub fn gate(&self) -> Option<&Gate> {
+        self.gate.as_ref()
+    }
+
+    /// The experts (K for tme, 1 for trr, none for tlr). Covariances are stored exactly
+    /// symmetric (the mean of the file's two triangles).
+    pub fn experts(&self) -> &[Expert] {
+        &self.experts
+    }
+
+    /// Every metadata entry of the file, the required and informational keys validated
+    /// (docs/format.md), any other key kept as it was written.
+    pub fn metadata(&self) -> &BTreeMap<String, String> {
+        &self.metadata
+    }
+}
+
+/// Reads the bytes of a model file (see [`crate::files::read_regular`]), refusing a
+/// file over [`MAX_FILE_BYTES`](limits::MAX_FILE_BYTES) by its size.
+pub(crate) fn read_file(path: &std::path::Path) -> Result<Vec<u8>, Error> {
+    crate::files::read_regular(path, MAX_FILE_BYTES, |found| {
+        Error::format(
+            K::TooLarge,
+            None,
+            format!("file size: expected at most {MAX_FILE_BYTES} bytes, found {found}"),
+        )
+    })
 }
 
 /// Metadata values of a file, validated against each other and against the caps.
@@ -71,7 +144,7 @@ struct Header {
 }
 
 /// Parses and validates a whole model file.
-pub(crate) fn parse(bytes: &[u8]) -> Result<Parsed, Error> {
+pub(crate) fn parse(bytes: &[u8]) -> Result<ModelFile, Error> {
     check_envelope(bytes)?;
     let st = SafeTensors::deserialize(bytes).map_err(|e| layout_error(e, bytes))?;
     let metadata = match SafeTensors::read_metadata(bytes) {
@@ -80,7 +153,11 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Parsed, Error> {
     };
     let header = read_header(&metadata)?;
     let slots = classify_tensors(&st, &header)?;
-    build(&header, slots)
+    let mut file = build(&header, slots)?;
+    // After the tensors: a count that disagrees with them is reported as such first.
+    informational::check(&metadata, &header)?;
+    file.metadata = metadata.into_iter().collect();
+    Ok(file)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -814,24 +891,55 @@ fn read_covariance(name: &str, view: &TensorView<'_>, n: usize) -> Result<Vec<f6
                     ),
                 ));
             }
-            // Store the exact symmetric part, so later sums stay symmetric.
-            let mid = 0.5 * (a + b);
+            // Store the exact symmetric part, so later sums stay symmetric. Halving
+            // first: a + b overflows for entries near f64::MAX.
+            let mid = 0.5 * a + 0.5 * b;
             s[i * n + j] = mid;
             s[j * n + i] = mid;
         }
     }
-    let matrix = nalgebra::DMatrix::from_row_slice(n, n, &s);
-    if matrix.cholesky().is_none() {
+    if !is_positive_definite(&s, n, scale) {
         return Err(Error::format(
             K::Covariance,
             Some(name.to_string()),
             format!(
                 "tensor `{name}`: expected a positive definite matrix, found one whose \
-                 Cholesky factorization fails (a non-positive pivot)"
+                 Cholesky factorization fails or has a pivot below n * eps of its largest \
+                 entry (singular to working precision)"
             ),
         ));
     }
     Ok(s)
+}
+
+/// Whether the symmetric `n x n` matrix `s` (row-major, largest absolute entry `scale`)
+/// is numerically positive definite: the Cholesky factorization of `s / scale` succeeds
+/// and every pivot (the square of a diagonal entry of its factor) exceeds `n * eps`.
+///
+/// - Dividing by the scale first makes the verdict the same for `2^k * s` at every
+///   power of two that keeps the entries normal: the factorization of `s` itself
+///   overflows above about 1e154 and underflows below 1e-154.
+/// - The margin `n * eps` is the numerical-rank tolerance of LAPACK and
+///   `numpy.linalg.matrix_rank` (largest singular value x size x eps): a matrix whose
+///   smallest pivot is below it is singular to working precision, and whether its
+///   factorization succeeds depends on the rounding of its last bits.
+pub(crate) fn is_positive_definite(s: &[f64], n: usize, scale: f64) -> bool {
+    if !(scale > 0.0 && scale.is_finite()) {
+        return false;
+    }
+    let scaled: Vec<f64> = s.iter().map(|v| v / scale).collect();
+    let matrix = nalgebra::DMatrix::from_row_slice(n, n, &scaled);
+    let margin = n as f64 * f64::EPSILON;
+    match matrix.cholesky() {
+        None => false,
+        Some(c) => {
+            let l = c.l_dirty();
+            (0..n).all(|i| {
+                let d = l[(i, i)];
+                d.is_finite() && d * d > margin
+            })
+        }
+    }
 }
 
 /// Multiply-adds needed to fold `columns` CP tensors of rank `rank`: building each
@@ -849,7 +957,119 @@ fn fold_work(input_shape: &[usize], columns: usize, rank: usize) -> u64 {
         .saturating_mul(columns as u64)
 }
 
-fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
+/// Refuses a model whose loading would cost more than [`MAX_LOAD_WORK`]: folding the
+/// gate's and the experts' CP tensors, and factorizing `n_covariances` covariances.
+fn check_load_work(
+    h: &Header,
+    gate_rank: Option<usize>,
+    expert_ranks: &[usize],
+    n_covariances: usize,
+) -> Result<(), Error> {
+    let n = h.n_outputs as u64;
+    let mut work = (n_covariances as u64).saturating_mul(n.saturating_mul(n).saturating_mul(n) / 3);
+    if let Some(rank) = gate_rank {
+        work = work.saturating_add(fold_work(&h.input_shape, h.n_experts, rank));
+    }
+    for &rank in expert_ranks {
+        work = work.saturating_add(fold_work(&h.input_shape, h.n_outputs, rank));
+    }
+    if work > MAX_LOAD_WORK {
+        return Err(too_large(
+            None,
+            "work to fold the factors and factorize the covariances (multiply-adds)",
+            MAX_LOAD_WORK,
+            work,
+        ));
+    }
+    Ok(())
+}
+
+/// Checks the sizes of a model before it is fitted or written, against the same caps
+/// and with the same code as the reader: `gate_rank` for tme and tlr, one rank per
+/// expert in `expert_ranks` for tme and trr. Lets a writer refuse what the reader would.
+pub fn check_model_size(
+    kind: ModelKind,
+    input_shape: &[usize],
+    n_experts: usize,
+    n_outputs: usize,
+    gate_rank: Option<usize>,
+    expert_ranks: &[usize],
+) -> Result<(), Error> {
+    let shape = input_shape
+        .iter()
+        .map(usize::to_string)
+        .collect::<Vec<_>>()
+        .join(", ");
+    let metadata: HashMap<String, String> = [
+        ("format", "tme".to_string()),
+        ("format_version", "1".to_string()),
+        ("model", kind.as_str().to_string()),
+        ("input_shape", format!("[{shape}]")),
+        ("n_experts", n_experts.to_string()),
+        ("n_outputs", n_outputs.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let h = read_header(&metadata)?;
+    let needs_gate = kind != ModelKind::Trr;
+    let n_expert_tensors = if kind == ModelKind::Tlr { 0 } else { n_experts };
+    if needs_gate != gate_rank.is_some() || expert_ranks.len() != n_expert_tensors {
+        return Err(Error::format(
+            K::InvalidMetadata,
+            None,
+            format!(
+                "model sizes: a {kind} model with {n_experts} expert(s) has {} gate rank and                  {n_expert_tensors} expert rank(s), found {} and {}",
+                if needs_gate { "one" } else { "no" },
+                if gate_rank.is_some() { "one" } else { "none" },
+                expert_ranks.len()
+            ),
+        ));
+    }
+    let ranks = gate_rank
+        .map(|r| ("gate", r))
+        .into_iter()
+        .chain(expert_ranks.iter().map(|&r| ("expert", r)));
+    for (what, rank) in ranks {
+        if rank == 0 {
+            return Err(invalid_meta("rank", "a rank >= 1", "0"));
+        }
+        if rank > MAX_RANK {
+            return Err(too_large(
+                Some("rank"),
+                &format!("{what} rank"),
+                MAX_RANK,
+                rank,
+            ));
+        }
+    }
+    // The elements of the largest file of these sizes (with `input.mean` and
+    // covariances), against the cap the reader applies while classifying tensors.
+    let modes: usize = input_shape.iter().sum();
+    let group =
+        |n: usize, rank: usize| n.saturating_add(n.saturating_mul(rank).saturating_mul(modes));
+    let mut elements = h.n_inputs;
+    if let Some(rank) = gate_rank {
+        elements = elements.saturating_add(group(n_experts, rank));
+    }
+    for &rank in expert_ranks {
+        elements = elements
+            .saturating_add(group(n_outputs, rank))
+            .saturating_add(n_outputs.saturating_mul(n_outputs));
+    }
+    if elements > MAX_TENSOR_ELEMENTS {
+        return Err(too_large(
+            None,
+            "tensor elements of the file",
+            MAX_TENSOR_ELEMENTS,
+            elements,
+        ));
+    }
+    let n_covariances = if kind == ModelKind::Tme { n_experts } else { 0 };
+    check_load_work(&h, gate_rank, expert_ranks, n_covariances)
+}
+
+fn build(h: &Header, slots: Slots<'_>) -> Result<ModelFile, Error> {
     let kind_name = h.kind.as_str();
     let why = format!("{kind_name} model");
     let input_mean = match &slots.mean {
@@ -869,7 +1089,7 @@ fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
 
     // Check every shape and rank (cheap) before the load-work cap, and that before
     // the expensive covariance factorizations.
-    let mut work: u64 = 0;
+    let mut n_covariances = 0usize;
     let gate = if h.kind == ModelKind::Trr {
         None
     } else {
@@ -891,7 +1111,6 @@ fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
             &note,
             &why,
         )?;
-        work = work.saturating_add(fold_work(&h.input_shape, h.n_experts, factors.rank()));
         Some(Gate::new(bias, factors))
     };
 
@@ -915,7 +1134,6 @@ fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
             &note,
             &why,
         )?;
-        work = work.saturating_add(fold_work(&h.input_shape, h.n_outputs, factors.rank()));
         let name = format!("expert.{k}.covariance");
         match (&ex.covariance, h.kind) {
             (None, ModelKind::Tme) => return Err(missing(&name, &why)),
@@ -928,21 +1146,19 @@ fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
                         view.shape(),
                     ));
                 }
-                let n = h.n_outputs as u64;
-                work = work.saturating_add(n.saturating_mul(n).saturating_mul(n) / 3);
+                n_covariances += 1;
             }
             (None, _) => {}
         }
         pending.push((bias, factors));
     }
-    if work > MAX_LOAD_WORK {
-        return Err(too_large(
-            None,
-            "work to fold the factors and factorize the covariances (multiply-adds)",
-            MAX_LOAD_WORK,
-            work,
-        ));
-    }
+    let expert_ranks: Vec<usize> = pending.iter().map(|(_, f)| f.rank()).collect();
+    check_load_work(
+        h,
+        gate.as_ref().map(Gate::rank),
+        &expert_ranks,
+        n_covariances,
+    )?;
 
     let mut experts = Vec::with_capacity(pending.len());
     for (k, (bias, factors)) in pending.into_iter().enumerate() {
@@ -954,7 +1170,7 @@ fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
         experts.push(Expert::new(bias, factors, covariance));
     }
 
-    Ok(Parsed {
+    Ok(ModelFile {
         kind: h.kind,
         input_shape: h.input_shape.clone(),
         n_inputs: h.n_inputs,
@@ -963,6 +1179,7 @@ fn build(h: &Header, slots: Slots<'_>) -> Result<Parsed, Error> {
         input_mean,
         gate,
         experts,
+        metadata: BTreeMap::new(),
     })
 }
 
