@@ -1,8 +1,9 @@
 """Quick start: fit the three tme models on simulated 8 x 40 bracelet data,
 save one model file, load it back and check the predictions agree.
 
-Run with ``python examples/quickstart.py`` (a few seconds). This stands in for
-``tme demo`` until the command line exists.
+Run with ``python examples/quickstart.py``. It took 7 to 14 s in three runs on a
+2-vCPU AMD EPYC VM shared with other jobs. ``tme demo`` is the longer walk through the
+same steps: three participants, the Rust core in a real-time style loop, and plots.
 """
 
 from __future__ import annotations
@@ -52,16 +53,17 @@ def main() -> None:
         f"{gate.score(X_train[active], labels_train[active]):.3f}"
     )
 
-    path = Path(tempfile.mkdtemp()) / "tme-quickstart.tme"
-    model.save(path)
-    loaded = tme.load(path)
-    same = np.array_equal(loaded.predict(X_test), model.predict(X_test))
-    ref = np.abs(tme.reference_predict(path, X_test) - model.predict(X_test)).max()
-    print(
-        f"saved {path} ({path.stat().st_size} bytes); "
-        f"reloaded predictions identical: {same}; "
-        f"NumPy reference forward pass max difference {ref:.2e}"
-    )
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "tme-quickstart.tme"
+        model.save(path)
+        loaded = tme.load(path)
+        same = np.array_equal(loaded.predict(X_test), model.predict(X_test))
+        ref = np.abs(tme.reference_predict(path, X_test) - model.predict(X_test)).max()
+        print(
+            f"saved {path.name} ({path.stat().st_size} bytes); "
+            f"reloaded predictions identical: {same}; "
+            f"NumPy reference forward pass max difference {ref:.2e}"
+        )
 
 
 if __name__ == "__main__":
