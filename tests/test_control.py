@@ -14,6 +14,15 @@ from functools import cache
 import numpy as np
 import pytest
 import tme
+from _tolerance import (
+    U,
+    abs_dense,
+    assert_within,
+    butter1_cond,
+    forward_bounds,
+    gamma,
+    lowpass_bound,
+)
 from scipy import signal
 from tme.control import (
     Command,
@@ -153,18 +162,24 @@ def test_filter_matches_scipy_lfilter(cutoff_hz, rate_hz, n_channels):
     X = np.cumsum(rng.normal(size=(400, n_channels)), axis=0) + 100.0
     b, a = signal.butter(1, cutoff_hz, fs=rate_hz)
     filt = LowPassFilter(n_channels, cutoff_hz, rate_hz)
-    np.testing.assert_allclose(filt.b, b, rtol=1e-14)
-    np.testing.assert_allclose(filt.a, a, rtol=1e-14)
+    # scipy (buttap, bilinear_zpk, zpk2tf) and the core (K / (1 + K), 2 b0 - 1) each
+    # round fewer than 32 times from pi * cutoff / rate, amplified by butter1_cond
+    cond_b, cond_a = butter1_cond(cutoff_hz, rate_hz)
+    np.testing.assert_allclose(filt.b, b, rtol=2 * gamma(32) * cond_b)
+    np.testing.assert_allclose(filt.a, a, rtol=2 * gamma(32) * cond_a)
+    db, da = np.abs(filt.b - b).max(), np.abs(filt.a - a).max()
     zi = signal.lfilter_zi(b, a)[:, None] * X[0]
     expected, _ = signal.lfilter(b, a, X, axis=0, zi=zi)
     got = np.stack([filt.step(x) for x in X])
-    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=0)
+    tol = lowpass_bound(b[0], a[1], X, expected, db, da)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=tol)
     # the same after a reset, from a new first frame
     filt.reset()
     zi = signal.lfilter_zi(b, a)[:, None] * X[200]
     expected, _ = signal.lfilter(b, a, X[200:], axis=0, zi=zi)
     got = np.stack([filt.step(x) for x in X[200:]])
-    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=0)
+    tol = lowpass_bound(b[0], a[1], X[200:], expected, db, da)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=tol)
 
 
 def test_filter_keeps_the_shape_and_passes_a_constant():
@@ -233,7 +248,35 @@ def test_controller_matches_the_reference_on_a_stream(cfg):
     predictor = tme.Predictor.from_bytes(model_bytes())
     # The reference sees the valid frames only: a bad frame must not move the filter.
     valid_rows = [i for i in range(n) if i not in bad]
-    activations = predictor.predict(reference_filter(cfg, frames[valid_rows]))
+    filtered = reference_filter(cfg, frames[valid_rows])
+    activations = predictor.predict(filtered)
+    # The core (its filter, one GEMV a frame) against lfilter and the batch GEMM:
+    # activations within forward_bounds of the filtered frames plus |W| times the
+    # filters' difference (lowpass_bound, scaled). drive() is 1-Lipschitz, so the
+    # velocity and rate are off by their gains times that (plus 8 roundings of
+    # numbers <= their limits); the posture adds each step's rate error / rate_hz
+    # and a rounding of a number in [0, 1].
+    act_tol = forward_bounds(model_bytes(), filtered)["prediction"]
+    if cfg["filter"] is not None:
+        cutoff, rate = cfg["filter"]["cutoff_hz"], cfg["rate_hz"]
+        b, a = signal.butter(1, cutoff, fs=rate)
+        core = LowPassFilter(P, cutoff, rate)
+        drift = lowpass_bound(
+            b[0],
+            a[1],
+            frames[valid_rows],
+            filtered / cfg["input_scale"],
+            abs(core.b - b).max(),
+            abs(core.a - a).max(),
+        )
+        weights = abs_dense(tme.read_model(model_bytes()).factors("expert.0"))
+        act_tol = act_tol + abs(cfg["input_scale"]) * drift * weights.sum(axis=1)
+    worst = float(act_tol.max())
+    arm, hand = cfg["arm"], cfg["hand"]
+    arm_gain = arm["forward"]["gain"] + arm["backward"]["gain"]
+    hand_gain = hand["close"]["gain"] + hand["open"]["gain"]
+    limits = arm["max_velocity"] + hand["max_rate"] + 1.0
+    per_step = hand_gain * worst / cfg["rate_hz"] + 2 * U
     ref = ReferenceMapper(cfg)
     contact = False
     holds = set()
@@ -254,14 +297,15 @@ def test_controller_matches_the_reference_on_a_stream(cfg):
         cmd = ctrl.step(frame, contact)
         if kind is None:
             want = ref.step(activations[j], contact)
-            np.testing.assert_allclose(ctrl.activations, activations[j], rtol=1e-12)
+            assert_within(ctrl.activations, activations[j], act_tol[j], f"{i}")
             j += 1
             assert cmd.valid
         else:
             want = ref.held()
             assert not cmd.valid
         got = (cmd.arm_velocity, cmd.hand_rate, cmd.hand_posture)
-        np.testing.assert_allclose(got, want[:3], rtol=0, atol=1e-9, err_msg=f"{i}")
+        tol = (arm_gain + hand_gain) * worst + gamma(8) * limits + (i + 1) * per_step
+        np.testing.assert_allclose(got, want[:3], rtol=0, atol=tol, err_msg=f"{i}")
         assert cmd.hold == want[3], i
         holds.add(cmd.hold)
         contact = contact_rule(cmd.hand_posture)
@@ -689,29 +733,48 @@ def test_integers_beyond_the_float_range():
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a named pipe")
 def test_reading_a_model_file_releases_the_gil(tmp_path):
-    # The model file is a named pipe that a Python thread fills: with the GIL held
-    # while the file is read, the writer could never run and this would hang.
-    fifo = tmp_path / "model.fifo"
-    os.mkfifo(fifo)
+    # A Python thread counts while the controller reads and folds a model file that
+    # takes a while to load (4 MB, a 2^20 x 4 fold of rank 64). With the switch
+    # interval at 100 s, that thread runs during the load only if the load releases
+    # the GIL: held, it would count (about) nothing.
+    from tme.io import model_bytes as file_bytes
+
+    rng = np.random.default_rng(0)
+    tensors = {"expert.0.bias": np.zeros(4)}
+    for d in range(2):
+        tensors[f"expert.0.factor.{d}"] = rng.normal(size=(4, 64, 1024)) / 64
+    meta = {
+        "format": "tme",
+        "format_version": "1",
+        "model": "trr",
+        "input_shape": "[1024, 1024]",
+        "n_experts": "1",
+        "n_outputs": "4",
+    }
     source = tmp_path / "model.tme"
-    source.write_bytes(model_bytes())
+    source.write_bytes(file_bytes(tensors, meta))
     script = f"""
-import json, threading
+import json, sys, threading, time
 from tme.control import Controller
 
-data = open({str(source)!r}, "rb").read()
+sys.setswitchinterval(100.0)
+loading, stop, count = False, False, 0
 
-def write():
-    with open({str(fifo)!r}, "wb") as f:
-        for i in range(0, len(data), 256):
-            f.write(data[i : i + 256])
-            f.flush()
+def counter():
+    global count
+    while not stop:
+        if loading:
+            count += 1
+        time.sleep(1e-4)  # gives the GIL back, so the main thread can return
 
-writer = threading.Thread(target=write)
-writer.start()
-ctrl = Controller({str(fifo)!r}, json.loads({json.dumps(base_config())!r}))
-writer.join()
-print(ctrl.n_inputs, ctrl.n_outputs)
+thread = threading.Thread(target=counter)
+thread.start()
+loading = True
+ctrl = Controller({str(source)!r}, json.loads({json.dumps(base_config())!r}))
+loading = False
+stop = True
+thread.join()
+print(ctrl.n_inputs, ctrl.n_outputs, count)
 """
     done = subprocess.run(
         [sys.executable, "-c", script],
@@ -722,7 +785,17 @@ print(ctrl.n_inputs, ctrl.n_outputs)
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == [str(P), "4"]
+    n_inputs, n_outputs, count = done.stdout.split()
+    assert (n_inputs, n_outputs) == (str(1024 * 1024), "4")
+    assert int(count) >= 10, done.stdout
+
+
+def test_a_fifo_is_refused_as_a_model_file(tmp_path):
+    # Opening a FIFO for reading blocks until a writer comes: refused by its type.
+    fifo = tmp_path / "model.fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(tme.PathError, match="a FIFO"):
+        Controller(str(fifo), base_config())
 
 
 def test_config_is_checked_against_the_model():

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import tme
 from tme.io import model_bytes
 
@@ -164,9 +163,7 @@ def test_covariance_verdict_does_not_depend_on_scale():
         low = int(np.ceil(np.log2(fi.tiny) - np.log2(nonzero.min()))) + 1
         high = int(np.floor(np.log2(fi.max) - np.log2(nonzero.max()))) - 1
         exps = np.unique(np.linspace(low, high, 25).astype(int))
-        found = {
-            verdict_pair(covariance_file(np.ldexp(base, int(e))))[0] for e in exps
-        }
+        found = {verdict_pair(covariance_file(np.ldexp(base, int(e))))[0] for e in exps}
         assert len(found) == 1, (base.tolist(), found)
 
 
@@ -201,7 +198,11 @@ def test_unknown_metadata_keys_are_kept_by_both(tmp_path):
 
 @pytest.mark.parametrize(
     ("labels", "dtype"),
-    [([0, 2**63 + 1], np.uint64), ([2**64 - 1, 5], np.uint64), ([-(2**63), 7], np.int64)],
+    [
+        ([0, 2**63 + 1], np.uint64),
+        ([2**64 - 1, 5], np.uint64),
+        ([-(2**63), 7], np.int64),
+    ],
 )
 def test_integer_class_labels_round_trip_exactly(tmp_path, labels, dtype):
     rng = np.random.default_rng(1)
@@ -281,3 +282,31 @@ def test_writer_refuses_what_the_reader_refuses():
     with pytest.raises(tme.ModelFormatError, match="cannot be written") as info:
         est.to_bytes()
     assert info.value.kind == "non_finite"
+
+
+def _caps_cases():
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(300, 2, 3))
+    y = X[:, 0, 0]
+    wide = rng.normal(size=(300, 257))  # 257 outputs
+    deep = rng.normal(size=(300,) + (1,) * 17)  # 17 input modes
+    labels = (y > 0).astype(int)
+    return [
+        ("trr-rank", tme.TensorRidge(rank=300), X, y, "found 300"),
+        ("trr-outputs", tme.TensorRidge(), X, wide, "found 257"),
+        ("trr-modes", tme.TensorRidge(), deep, deep[:, 0].reshape(300), "found 17"),
+        ("tlr-rank", tme.TensorLogisticRegression(rank=257), X, labels, "found 257"),
+        ("tme-gate-rank", tme.TensorMixtureOfExperts(gate_rank=257), X, y, "257"),
+        ("tme-rank", tme.TensorMixtureOfExperts(expert_rank=(1, 999)), X, y, "999"),
+        ("tme-experts", tme.TensorMixtureOfExperts(n_experts=257), X, y, "257"),
+        ("tme-outputs", tme.TensorMixtureOfExperts(), X, wide, "found 257"),
+    ]
+
+
+@pytest.mark.parametrize("case", _caps_cases(), ids=lambda c: c[0])
+def test_fit_refuses_sizes_beyond_the_file_caps_before_fitting(case):
+    _, est, X, y, found = case
+    with pytest.raises(ValueError, match="cap of the model file format") as info:
+        est.fit(X, y)
+    assert found in str(info.value)
+    assert not hasattr(est, "n_iter_")  # refused before any work

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tme
+from _tolerance import U32, forward_bounds
 from conftest import low_rank
 from tme.exceptions import (
     InputError,
@@ -24,7 +25,6 @@ from tme.exceptions import (
 
 SHAPES = {1: (6,), 2: (3, 4), 3: (2, 3, 2)}
 ORDERS = sorted(SHAPES)
-RTOL, ATOL = 1e-12, 1e-14
 
 
 def data(order: int, n: int = 160):
@@ -66,8 +66,13 @@ def fitted(kind: str, order: int, multi: bool = True):
     return est, X
 
 
-def close(actual, expected):
-    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=ATOL)
+def close(actual, expected, bound):
+    """Elementwise within ``bound``: _tolerance.forward_bounds, the rounding of two
+    evaluations of the forward pass from the sizes and the absolute values of the
+    terms they sum (the Rust core folds the mean into the bias and runs its own
+    GEMV/GEMM, NumPy another order, so a prediction near 0 agrees only to that)."""
+    err = np.abs(np.asarray(actual) - expected)
+    assert np.all(err <= bound), f"max |error| / bound = {np.max(err / bound):.3g}"
 
 
 CASES = [
@@ -106,54 +111,55 @@ def test_parity_with_estimator_and_reference(case, source):
     est, X = fitted(*case)
     predictor = source(est)
     ref = tme.reference_forward(est.to_bytes(), X)
+    bound = forward_bounds(est.to_bytes(), X)
 
     y = predictor.predict(X)
     n_cols = 3 if kind == "tlr" else (3 if multi else 1)
     assert y.shape == (len(X), n_cols)
     assert y.dtype == np.float64
-    close(y, ref["prediction"])
+    close(y, ref["prediction"], bound["prediction"])
     if kind == "tlr":
-        close(y, est.predict_proba(X))
-        close(predictor.predict_proba(X), est.predict_proba(X))
-        close(predictor.gate_probabilities(X), est.predict_proba(X))
+        close(y, est.predict_proba(X), bound["prediction"])
+        close(predictor.predict_proba(X), est.predict_proba(X), bound["prediction"])
+        close(predictor.gate_probabilities(X), est.predict_proba(X), bound["gate"])
     else:
-        close(y, est.predict(X).reshape(len(X), -1))
+        close(y, est.predict(X).reshape(len(X), -1), bound["prediction"])
     if kind == "tme":
-        close(predictor.gate_probabilities(X), est.gate_probabilities(X))
-        close(predictor.gate_probabilities(X), ref["gate"])
+        close(predictor.gate_probabilities(X), est.gate_probabilities(X), bound["gate"])
+        close(predictor.gate_probabilities(X), ref["gate"], bound["gate"])
         cov = predictor.predict_covariance(X)
         # The core computes sum_k g_k (Sigma_k + (mu_k - y)(mu_k - y)^T); the estimator
         # and the reference subtract y y^T from the second moment, which loses digits
-        # relative to |y|^2. Against the same (stable) formula: 1e-12 relative; against
-        # theirs: 1e-12 relative to the second moment.
+        # relative to |y|^2: the bound covers the rounding of either form.
         g, mu = est.gate_probabilities(X), est.predict_experts(X)
         d = mu - est.predict(X).reshape(len(X), 1, -1)
         stable = np.einsum("nk,kij->nij", g, est.covariances_) + np.einsum(
             "nk,nki,nkj->nij", g, d, d
         )
-        close(cov, stable)
-        scale = 1e-12 * (1.0 + np.max(mu**2))
-        np.testing.assert_allclose(cov, est.predict_covariance(X), rtol=0, atol=scale)
-        np.testing.assert_allclose(cov, ref["covariance"], rtol=0, atol=scale)
+        close(cov, stable, bound["covariance"])
+        close(cov, est.predict_covariance(X), bound["covariance"])
+        close(cov, ref["covariance"], bound["covariance"])
         for i in (0, 7):
-            close(predictor.predict_covariance(X[i]), stable[i])
+            close(predictor.predict_covariance(X[i]), stable[i], bound["covariance"][i])
     if kind == "trr":
         np.testing.assert_array_equal(predictor.gate_probabilities(X), 1.0)
 
     buf = np.empty(predictor.prediction_len)
     for i in range(0, len(X), 9):
         x = np.ascontiguousarray(X[i])
-        close(predictor.predict_one(x), ref["prediction"][i])
+        want, tol = ref["prediction"][i], bound["prediction"][i]
+        close(predictor.predict_one(x), want, tol)
         assert predictor.predict_one(x, out=buf) is buf
-        close(buf, ref["prediction"][i])
-        close(predictor.predict(x), ref["prediction"][i])
-        close(predictor.predict_one(x.reshape(-1)), ref["prediction"][i])
+        close(buf, want, tol)
+        close(predictor.predict(x), want, tol)
+        close(predictor.predict_one(x.reshape(-1)), want, tol)
 
 
 def test_reference_itself_matches_the_estimator():
     # the two oracles of the parity test agree with each other
     est, X = fitted("tme", 2)
-    close(tme.reference_predict(est.to_bytes(), X), est.predict(X))
+    bound = forward_bounds(est.to_bytes(), X)["prediction"]
+    close(tme.reference_predict(est.to_bytes(), X), est.predict(X), bound)
 
 
 # ----------------------------------------------------------------- input handling
@@ -175,7 +181,8 @@ def test_accepted_shapes(tme2):
     one = predictor.predict(X[4])
     assert one.shape == (3,)
     np.testing.assert_array_equal(predictor.predict(X[4].reshape(-1)), one)
-    close(one, batch[4])
+    tol = forward_bounds(fitted("tme", 2)[0].to_bytes(), X[4:5])["prediction"][0]
+    close(one, batch[4], tol)
     assert predictor.gate_probabilities(X[4]).shape == (2,)
     assert predictor.gate_probabilities(X.reshape(n, -1)).shape == (n, 2)
     assert predictor.predict_covariance(X[4].reshape(-1)).shape == (3, 3)
@@ -198,8 +205,9 @@ def test_float32_int_and_list_are_converted(tme2):
     y32 = predictor.predict(X32)
     # the conversion to float64 is exact ...
     np.testing.assert_array_equal(y32, predictor.predict(X32.astype(np.float64)))
-    # ... and the float32 rounding of the input costs float32 precision only
-    np.testing.assert_allclose(y32, predictor.predict(X), rtol=1e-5, atol=1e-5)
+    # ... and the float32 rounding of the input (U32 relative) is what they differ by
+    bound = forward_bounds(fitted("tme", 2)[0].to_bytes(), X, x_err=U32)["prediction"]
+    close(y32, predictor.predict(X), bound)
     assert not np.array_equal(y32, predictor.predict(X))
 
     Xi = np.round(X * 3).astype(np.int64)
@@ -341,11 +349,12 @@ def test_predict_one_writes_in_place_and_returns_out(tme2):
     buf = np.zeros(3)
     result = predictor.predict_one(x, out=buf)
     assert result is buf
-    close(buf, predictor.predict(x))
+    tol = forward_bounds(fitted("tme", 2)[0].to_bytes(), X)["prediction"][3]
+    close(buf, predictor.predict(x), tol)
     # a view into a larger buffer works too, and only its part is written
     big = np.zeros(5)
     assert predictor.predict_one(x, out=big[1:4]).base is big
-    close(big[1:4], buf)
+    close(big[1:4], buf, tol)
     assert big[0] == 0.0 and big[4] == 0.0
     fresh = predictor.predict_one(x)
     assert fresh is not buf
@@ -456,11 +465,12 @@ def test_missing_path(tmp_path):
         tme.Predictor.load(str(path))
 
 
-def test_directory_is_an_os_error(tmp_path):
-    with pytest.raises(OSError) as info:
+def test_directory_is_a_path_error(tmp_path):
+    # Refused by its type before it is opened: a tme.PathError, which is an OSError.
+    with pytest.raises(tme.PathError, match="regular file, found a directory"):
         tme.Predictor.load(tmp_path)
-    assert not isinstance(info.value, TmeError)
-    assert info.value.errno == errno.EISDIR
+    with pytest.raises(OSError):
+        tme.Predictor.load(tmp_path)
 
 
 def test_corrupt_bytes_raise_model_format_error(tmp_path):

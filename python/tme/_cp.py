@@ -66,12 +66,31 @@ def block_features_many(
 def dense_weights(factors: list[Array]) -> Array:
     """Fold CP factors into dense flattened weights, one row per group: (G, P)."""
     g, r = factors[0].shape[:2]
+    # Khatri-Rao products of all modes but the last, (G, P / I_last, R), then one
+    # matmul with the last factor: never a (G, P, R) array (8 GB for P = 2^22, R = 255).
     out = np.swapaxes(factors[0], 1, 2)  # (G, I_0, R)
-    for f in factors[1:]:
+    if len(factors) == 1:
+        return out.sum(axis=2)
+    for f in factors[1:-1]:
         out = (out[:, :, None, :] * np.swapaxes(f, 1, 2)[:, None, :, :]).reshape(
             g, -1, r
         )
-    return out.sum(axis=2)
+    return (out @ factors[-1]).reshape(g, -1)  # (G, P/I_last, R) @ (G, R, I_last)
+
+
+def scaled_factors(factors: list[Array], log2_scale: float) -> list[Array]:
+    """Factors of the CP tensors times ``2**log2_scale``, the scale spread evenly
+    over the modes so that a balanced set (see :func:`rebalance`) stays balanced.
+
+    Exact (a power of two per mode) when ``log2_scale`` is a multiple of the
+    number of modes.
+    """
+    if log2_scale == 0:
+        return factors
+    per_mode = log2_scale / len(factors)
+    if per_mode == int(per_mode):
+        return [np.ldexp(f, int(per_mode)) for f in factors]
+    return [f * np.exp2(per_mode) for f in factors]
 
 
 def relative_change(current: Array, previous: Array) -> float:

@@ -294,6 +294,24 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
             check_classification_targets(y2)
             self.classes_, labels = np.unique(y2, return_inverse=True)
             targets = np.eye(len(self.classes_))[labels]
+        shape = self.input_shape_
+        if len(self.classes_) >= 2:  # fewer is refused below, in the user's terms
+            _base.check_file_caps(
+                "TensorLogisticRegression",
+                "tlr",
+                shape,
+                len(self.classes_),
+                0,
+                rank,
+                [],
+                f"rank={rank}",
+            )
+        # Inputs whose squares leave float64 are fitted divided by a power of two
+        # (exact), with the penalty that makes the two problems the same; the class
+        # weights are 2**-ex times the fitted ones, the logits the same.
+        ex = _base.scale_exponent(X2)
+        X2 = np.ldexp(X2, -ex)
+        alpha_fit = _base.rescaled_penalty(alpha, -ex, len(shape), 0)
         sw, mean, Xc, rng = self._centred(X2, sample_weight)
         present = np.flatnonzero(sw @ targets > 0)
         if len(self.classes_) < 2 or present.size < 2:
@@ -302,15 +320,23 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
                 f"weight; found {present.size} class"
                 f"{'' if present.size == 1 else 'es'}"
             )
-        shape = self.input_shape_
         factors, bias = start_factors(Xc, targets, sw, shape, rank, rng)
         unfolded = _base.unfoldings(Xc, shape)
         if len(shape) > 1:
             factors, bias, *_ = fit_softmax_factors(
-                unfolded, targets, sw, factors, bias, alpha, _WARM_SWEEPS, tol, 50
+                unfolded, targets, sw, factors, bias, alpha_fit, _WARM_SWEEPS, tol, 50
             )
         factors, bias, objective, n_iter, converged = refine_softmax_factors(
-            unfolded, targets, sw, factors, bias, alpha, max_iter, tol
+            unfolded, targets, sw, factors, bias, alpha_fit, max_iter, tol
+        )
+        self.objective_ = objective  # the same in the caller's units
+        # X is only ever divided (ex >= 0): the class weights shrink, the logits
+        # are those fitted, so nothing can overflow here
+        self._set_fitted(
+            _cp.scaled_factors(factors, -ex),
+            bias,
+            np.ldexp(mean, ex).reshape(shape),
+            n_iter,
         )
         if not converged:
             warnings.warn(
@@ -319,8 +345,6 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
                 ConvergenceWarning,
                 stacklevel=3,  # past the single_blas_thread wrapper
             )
-        self.objective_ = objective
-        self._set_fitted(factors, bias, mean.reshape(shape), n_iter)
         return self
 
     def _set_fitted(
@@ -334,9 +358,12 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         self.coef_ = self._weights.reshape(-1, *self.input_shape_)
         self.intercept_ = bias - self._weights @ mean.reshape(-1)
 
-    def _logits(self, X: ArrayLike) -> NDArray[np.float64]:
+    def _logits(self, X: ArrayLike, method: str) -> NDArray[np.float64]:
+        """Class logits (n, n_classes), checked finite: every method needs them."""
         X2, _ = _base.validate_X(self, X, fit=False)
-        return (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
+        with _base.overflow_checked():
+            logits = (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
+        return _base.check_finite_result(method, logits)
 
     def decision_function(self, X: ArrayLike) -> NDArray[np.float64]:
         """Class logits (n, n_classes); for two classes the logit difference (n,).
@@ -345,8 +372,12 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         ----------
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         """
-        logits = self._logits(X)
-        return logits[:, 1] - logits[:, 0] if logits.shape[1] == 2 else logits
+        logits = self._logits(X, "decision_function")
+        if logits.shape[1] != 2:
+            return logits
+        with _base.overflow_checked():
+            diff = logits[:, 1] - logits[:, 0]
+        return _base.check_finite_result("decision_function", diff)
 
     def predict_proba(self, X: ArrayLike) -> NDArray[np.float64]:
         """Class probabilities, shape (n_samples, n_classes).
@@ -355,14 +386,28 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         ----------
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         """
-        return softmax(self._logits(X), axis=1)
+        # scipy's softmax subtracts the largest logit: finite logits, however
+        # large, give probabilities in [0, 1] summing to 1
+        return softmax(self._logits(X, "predict_proba"), axis=1)
 
     def predict_log_proba(self, X: ArrayLike) -> NDArray[np.float64]:
-        """Logarithm of :meth:`predict_proba`."""
-        logits = self._logits(X)
-        return logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
+        """Logarithm of :meth:`predict_proba`.
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        """
+        logits = self._logits(X, "predict_log_proba")
+        with _base.overflow_checked():
+            log_proba = logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
+        return _base.check_finite_result("predict_log_proba", log_proba)
 
     def predict(self, X: ArrayLike) -> NDArray:
-        """Most probable class of each sample, shape (n_samples,)."""
-        logits = self._logits(X)
+        """Most probable class of each sample, shape (n_samples,).
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        """
+        logits = self._logits(X, "predict")
         return self.classes_[np.argmax(logits, axis=1)]

@@ -233,18 +233,39 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         if init == "auto":
             init = "kmeans"
 
+        shape = tuple(self.input_shape_)
+        _base.check_file_caps(
+            "TensorMixtureOfExperts",
+            "tme",
+            shape,
+            k,
+            Y.shape[1],
+            gate_rank,
+            ranks,
+            f"n_experts={k}, gate_rank={gate_rank}, expert_rank={self.expert_rank!r}",
+        )
+        # Data whose squares leave float64 are fitted divided by powers of two
+        # (exact), with the penalties that make the two problems the same: the gate
+        # weights are 2**-ex times the fitted ones, the expert weights 2**(ey - ex),
+        # the means 2**ey and the covariances 2**(2 ey) times.
+        ex, ey = _base.scale_exponent(X2), _base.scale_exponent(Y)
+        X2, Y = np.ldexp(X2, -ex), np.ldexp(Y, -ey)
         mean = X2.mean(axis=0)
         Xc = X2 - mean
         problem = _Problem(
             Xc=Xc,
-            unfolded=_base.unfoldings(Xc, self.input_shape_),
+            unfolded=_base.unfoldings(Xc, shape),
             Y=Y,
-            shape=tuple(self.input_shape_),
+            shape=shape,
             gate_rank=gate_rank,
             ranks=ranks,
-            gate_alpha=gate_alpha,
-            expert_alpha=expert_alpha,
+            gate_alpha=_base.rescaled_penalty(gate_alpha, -ex, len(shape), 0),
+            expert_alpha=_base.rescaled_penalty(
+                expert_alpha, ey - ex, len(shape), 2 * ey
+            ),
             eps=reg * n * _output_scale(Y),
+            # each density of y is 2**(-J ey) times that of the fitted outputs
+            log_offset=-n * Y.shape[1] * ey * np.log(2.0),
         )
         rs = check_random_state(self.random_state)
         starts = 1 if init == "labels" else n_init
@@ -260,6 +281,32 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             if best is None or state.history[-1] > best.history[-1]:
                 best = state
         assert best is not None
+        self.log_likelihood_ = np.asarray(best.history)
+        self.converged_ = best.converged
+        self.init_used_ = best.init_used
+        with _base.overflow_checked():
+            self._set_fitted(
+                _cp.scaled_factors(best.gate_factors, -ex),
+                best.gate_bias,
+                [_cp.scaled_factors(f, ey - ex) for f in best.expert_factors],
+                np.ldexp(best.expert_bias, ey),
+                np.ldexp(best.cov, 2 * ey),
+                np.ldexp(mean, ex).reshape(shape),
+                len(best.history) - 1,
+            )
+        top_y = np.ldexp(np.abs(Y).max(), ey)
+        _base.check_finite_parameters(
+            "TensorMixtureOfExperts",
+            f"y holds values of magnitude up to {top_y:.3g} and the covariances_ "
+            "their squares, which overflow float64 above "
+            f"sqrt({np.finfo(np.float64).max:.3g}) = {_base.SQRT_MAX_FLOAT:.3g}; "
+            "the weights are of magnitude y / X, with X of magnitude up to "
+            f"{np.ldexp(np.abs(X2).max(), ex):.3g}",
+            covariances_=self.covariances_,
+            expert_bias_=self.expert_bias_,
+            expert_factors_=[f for e in self.expert_factors_ for f in e],
+            gate_factors_=self.gate_factors_,
+        )
         if not best.converged:
             warnings.warn(
                 f"TensorMixtureOfExperts did not converge in max_iter={max_iter} EM "
@@ -275,18 +322,6 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 CollapsedExpertWarning,
                 stacklevel=3,  # past the single_blas_thread wrapper
             )
-        self.log_likelihood_ = np.asarray(best.history)
-        self.converged_ = best.converged
-        self.init_used_ = best.init_used
-        self._set_fitted(
-            best.gate_factors,
-            best.gate_bias,
-            best.expert_factors,
-            best.expert_bias,
-            best.cov,
-            mean.reshape(self.input_shape_),
-            len(best.history) - 1,
-        )
         return self
 
     def _set_fitted(
@@ -313,14 +348,38 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     # --------------------------------------------------------------- prediction
 
-    def _forward(self, X: ArrayLike, log: bool = False) -> tuple[NDArray, NDArray]:
-        """Gate probabilities (or their logarithms) and expert means."""
+    def _centred(self, X: ArrayLike) -> NDArray[np.float64]:
         X2, _ = _base.validate_X(self, X, fit=False)
-        xc = X2 - self.input_mean_.reshape(-1)
-        logits = xc @ self._gate_weights.T + self.gate_bias_
-        gate = log_softmax(logits, axis=1) if log else softmax(logits, axis=1)
-        mu = np.einsum("np,kjp->nkj", xc, self._expert_weights) + self.expert_bias_
-        return gate, mu
+        with _base.overflow_checked():
+            return X2 - self.input_mean_.reshape(-1)
+
+    def _gate(self, xc: NDArray, method: str, log: bool = False) -> NDArray:
+        """Gate probabilities (or their logarithms) of centred samples.
+
+        The logits are checked finite; from finite logits, however large, scipy's
+        softmax and log_softmax (which subtract the largest logit) give valid
+        probabilities.
+        """
+        with _base.overflow_checked():
+            logits = xc @ self._gate_weights.T + self.gate_bias_
+        _base.check_finite_result(method, logits)
+        return log_softmax(logits, axis=1) if log else softmax(logits, axis=1)
+
+    def _experts(self, xc: NDArray, method: str) -> NDArray:
+        """Expert means (n, n_experts, n_outputs) of centred samples, checked finite."""
+        with _base.overflow_checked():
+            mu = np.einsum("np,kjp->nkj", xc, self._expert_weights) + self.expert_bias_
+        return _base.check_finite_result(method, mu)
+
+    def _mean(
+        self, X: ArrayLike, method: str
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Gate, expert means and mixture mean (n, n_outputs), checked finite."""
+        xc = self._centred(X)
+        gate, mu = self._gate(xc, method), self._experts(xc, method)
+        with _base.overflow_checked():
+            y = np.einsum("nk,nkj->nj", gate, mu)
+        return gate, mu, _base.check_finite_result(method, y)
 
     def gate_probabilities(self, X: ArrayLike) -> NDArray[np.float64]:
         """Gate probabilities g_k(X), shape (n_samples, n_experts).
@@ -329,11 +388,16 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         ----------
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         """
-        return self._forward(X)[0]
+        return self._gate(self._centred(X), "gate_probabilities")
 
     def predict_experts(self, X: ArrayLike) -> NDArray[np.float64]:
-        """Expert means mu_k(X), shape (n_samples, n_experts, n_outputs)."""
-        return self._forward(X)[1]
+        """Expert means mu_k(X), shape (n_samples, n_experts, n_outputs).
+
+        Parameters
+        ----------
+        X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
+        """
+        return self._experts(self._centred(X), "predict_experts")
 
     def predict(self, X: ArrayLike) -> NDArray[np.float64]:
         """Mixture mean ``sum_k g_k(X) mu_k(X)``.
@@ -346,12 +410,15 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         -------
         ndarray of shape (n_samples,) or (n_samples, n_outputs)
         """
-        gate, mu = self._forward(X)
-        y = np.einsum("nk,nkj->nj", gate, mu)
+        y = self._mean(X, "predict")[2]
         return y[:, 0] if self._y_ndim == 1 else y
 
     def predict_covariance(self, X: ArrayLike) -> NDArray[np.float64]:
         """Predictive covariance ``sum_k g_k (Sigma_k + mu_k mu_k^T) - y y^T``.
+
+        Computed as the equal ``sum_k g_k (Sigma_k + (mu_k - y)(mu_k - y)^T)``, as
+        :class:`tme.Predictor` does: it never loses the covariance to cancellation
+        against ``y y^T``, nor overflows where the covariance itself is finite.
 
         Parameters
         ----------
@@ -361,25 +428,28 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         -------
         ndarray of shape (n_samples, n_outputs, n_outputs)
         """
-        gate, mu = self._forward(X)
-        y = np.einsum("nk,nkj->nj", gate, mu)
-        second = np.einsum("nk,kij->nij", gate, self.covariances_) + np.einsum(
-            "nk,nki,nkj->nij", gate, mu, mu
-        )
-        return second - y[:, :, None] * y[:, None, :]
+        gate, mu, y = self._mean(X, "predict_covariance")
+        with _base.overflow_checked():
+            d = mu - y[:, None, :]
+            cov = np.einsum("nk,kij->nij", gate, self.covariances_) + np.einsum(
+                "nk,nki,nkj->nij", gate, d, d
+            )
+        return _base.check_finite_result("predict_covariance", cov)
 
     def log_likelihood(self, X: ArrayLike, y: ArrayLike) -> float:
-        """Log-likelihood ``sum_n log p(y_n | X_n)`` (no penalty).
+        """Log-likelihood ``sum_n log p(y_n | X_n)`` (no penalty); 0 for 0 samples.
 
         Parameters
         ----------
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         y : array_like of shape (n_samples,) or (n_samples, n_outputs)
         """
-        log_gate, mu = self._forward(X, log=True)
+        xc = self._centred(X)
+        log_gate = self._gate(xc, "log_likelihood", log=True)
+        mu = self._experts(xc, "log_likelihood")
         n, _, j = mu.shape
         Y = check_array(
-            y, ensure_2d=False, dtype=np.float64, input_name="y"
+            y, ensure_2d=False, dtype=np.float64, input_name="y", ensure_min_samples=0
         )  # finite, numeric
         if Y.shape not in ((n, j), (n,) if j == 1 else (n, j)):
             raise ValueError(
@@ -387,10 +457,15 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 + (f" or ({n},)" if j == 1 else "")
                 + f" for {n} samples and {j} outputs; found {Y.shape}"
             )
-        log_comp = _log_gaussians(
-            Y.reshape(n, j), mu.transpose(1, 0, 2), self.covariances_
-        )
-        return float(np.sum(logsumexp(log_gate + log_comp, axis=1)))
+        with _base.overflow_checked():
+            log_comp = _log_gaussians(
+                Y.reshape(n, j), mu.transpose(1, 0, 2), self.covariances_
+            )
+            per_sample = logsumexp(log_gate + log_comp, axis=1)
+        _base.check_finite_result("log_likelihood", per_sample, "`X` and `y`")
+        with _base.overflow_checked():
+            total = np.sum(per_sample)
+        return float(_base.check_finite_result("log_likelihood", total, "`X` and `y`"))
 
     def n_parameters(self) -> int:
         """Free parameters counted by :meth:`bic`.
@@ -418,6 +493,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         """
         log_likelihood = self.log_likelihood(X, y)  # validates X and y
         n = np.shape(y)[0]
+        _base.check_has_samples("bic", np.shape(X))  # log N is -inf for N = 0
         return -2.0 * log_likelihood + self.n_parameters() * np.log(n)
 
 
@@ -495,10 +571,14 @@ class _Problem:
         gate_alpha: float,
         expert_alpha: float,
         eps: float,
+        log_offset: float = 0.0,
     ) -> None:
         self.Xc, self.unfolded, self.Y, self.shape = Xc, unfolded, Y, shape
         self.gate_rank, self.ranks = gate_rank, ranks
         self.gate_alpha, self.expert_alpha, self.eps = gate_alpha, expert_alpha, eps
+        # added to every penalised log-likelihood: it is then in the caller's units
+        # when Y was rescaled, as are the history and the stopping rule
+        self.log_offset = log_offset
         self.n, self.j = Y.shape
         self.k = len(ranks)
         # Experts of equal rank are updated together, as one batch.
@@ -588,7 +668,7 @@ class _Problem:
         log_joint = log_gate + _log_gaussians(self.Y, s.mu, s.cov)
         log_norm = logsumexp(log_joint, axis=1)
         resp = np.exp(log_joint - log_norm[:, None])
-        return resp, float(np.sum(log_norm)) - self._penalty(s)
+        return resp, float(np.sum(log_norm)) - self._penalty(s) + self.log_offset
 
     def _penalty(self, s: _State) -> float:
         gate = self.gate_alpha * float(np.sum(_cp.factor_norms_sq(s.gate_factors)))

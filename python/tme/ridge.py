@@ -169,16 +169,44 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         )
         y2 = np.asarray(y, dtype=np.float64)
         self._y_ndim = y2.ndim
-        targets = y2.reshape(y2.shape[0], -1).T.copy()  # (J, n)
-        sw, mean, Xc, rng = self._centred(X2, sample_weight)
         shape = self.input_shape_
+        n_out = 1 if y2.ndim == 1 else int(np.prod(y2.shape[1:]))
+        _base.check_file_caps(
+            "TensorRidge", "trr", shape, 1, n_out, None, [rank], f"rank={rank}"
+        )
+        # Data whose squares leave float64 are fitted divided by powers of two (exact),
+        # with the penalty that makes the two problems the same; the weights are
+        # 2**(ey - ex) times the fitted ones.
+        ex, ey = _base.scale_exponent(X2), _base.scale_exponent(y2)
+        X2 = np.ldexp(X2, -ex)
+        targets = np.ldexp(y2.reshape(y2.shape[0], -1), -ey).T.copy()  # (J, n)
+        alpha_fit = _base.rescaled_penalty(alpha, ey - ex, len(shape), 2 * ey)
+        sw, mean, Xc, rng = self._centred(X2, sample_weight)
         unfolded = _base.unfoldings(Xc, shape)
         factors = _cp.cross_moment_start(Xc, targets, sw, shape, rank, rng)
         moments = None
         if _cp.use_moments(shape, rank, len(targets)):
             moments = _cp.Moments(Xc, targets.T, sw[None], shape)
         factors, bias, n_iter, converged = fit_ridge_factors(
-            unfolded, targets, sw, factors, alpha, max_iter, tol, moments
+            unfolded, targets, sw, factors, alpha_fit, max_iter, tol, moments
+        )
+        with _base.overflow_checked():
+            self._set_fitted(
+                _cp.scaled_factors(factors, ey - ex),
+                np.ldexp(bias, ey),
+                np.ldexp(mean, ex).reshape(shape),
+                n_iter,
+            )
+        _base.check_finite_parameters(
+            "TensorRidge",
+            f"y of magnitude up to {np.ldexp(np.abs(targets).max(), ey):.3g} "
+            f"and X of magnitude up to {np.ldexp(np.abs(X2).max(), ex):.3g} give "
+            "weights and intercepts beyond the float64 maximum "
+            f"{np.finfo(np.float64).max:.3g}",
+            factors_=self.factors_,
+            bias_=self.bias_,
+            coef_=self.coef_,
+            intercept_=self.intercept_,
         )
         if not converged:
             warnings.warn(
@@ -187,7 +215,6 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
                 ConvergenceWarning,
                 stacklevel=3,  # past the single_blas_thread wrapper
             )
-        self._set_fitted(factors, bias, mean.reshape(shape), n_iter)
         return self
 
     def _set_fitted(
@@ -217,5 +244,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         ndarray of shape (n_samples,) or (n_samples, n_outputs)
         """
         X2, _ = _base.validate_X(self, X, fit=False)
-        y = (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
+        with _base.overflow_checked():
+            y = (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
+        _base.check_finite_result("predict", y)
         return y[:, 0] if self._y_ndim == 1 else y

@@ -118,7 +118,11 @@ def cases() -> list[tuple[str, bytes, str, str | None]]:
     good = pack(*tme_model(rng))
     add("truncated-data", good[:-8], "truncated")
     add("trailing-bytes", good + b"\0" * 8, "layout")
-    add("header-longer-than-file", struct.pack("<Q", 4096) + b"{}      ", "header_length")
+    add(
+        "header-longer-than-file",
+        struct.pack("<Q", 4096) + b"{}      ",
+        "header_length",
+    )
     add("header-over-cap", struct.pack("<Q", 1 << 40) + b"{}      ", "header_too_large")
     add("header-not-json", struct.pack("<Q", 8) + b"not json", "invalid_header")
     add("header-not-utf8", struct.pack("<Q", 8) + b"\xff\xfe{}    ", "invalid_header")
@@ -143,7 +147,11 @@ def cases() -> list[tuple[str, bytes, str, str | None]]:
     add("no-metadata", pack(t, None), "missing_metadata", "format")
     edit_meta(tlr_model, "format", "onnx", "unknown_format", "format", "format-onnx")
     edit_meta(
-        tlr_model, "format_version", "2", "unsupported_version", "format_version",
+        tlr_model,
+        "format_version",
+        "2",
+        "unsupported_version",
+        "format_version",
         "version-2",
     )
     edit_meta(tlr_model, "model", "gmm", "unknown_model_kind", "model", "model-gmm")
@@ -151,76 +159,147 @@ def cases() -> list[tuple[str, bytes, str, str | None]]:
         tlr_model, "input_shape", "[0]", "invalid_metadata", "input_shape", "shape-zero"
     )
     edit_meta(
-        tlr_model, "input_shape", "4", "invalid_metadata", "input_shape", "shape-not-list"
+        tlr_model,
+        "input_shape",
+        "4",
+        "invalid_metadata",
+        "input_shape",
+        "shape-not-list",
     )
     edit_meta(
-        tlr_model, "n_experts", "-3", "invalid_metadata", "n_experts", "n-experts-negative"
+        tlr_model,
+        "n_experts",
+        "-3",
+        "invalid_metadata",
+        "n_experts",
+        "n-experts-negative",
     )
     edit_meta(
-        tlr_model, "n_experts", "03", "invalid_metadata", "n_experts",
+        tlr_model,
+        "n_experts",
+        "03",
+        "invalid_metadata",
+        "n_experts",
         "n-experts-leading-zero",
     )
     edit_meta(
         tlr_model, "n_experts", "100000", "too_large", "n_experts", "n-experts-over-cap"
     )
     edit_meta(
-        tlr_model, "n_experts", None, "missing_metadata", "n_experts", "n-experts-missing"
+        tlr_model,
+        "n_experts",
+        None,
+        "missing_metadata",
+        "n_experts",
+        "n-experts-missing",
     )
     edit_meta(
-        tme_model, "input_shape", "[4096, 4096]", "too_large", None,
+        tme_model,
+        "input_shape",
+        "[4096, 4096]",
+        "too_large",
+        None,
         "folded-weights-over-cap",
     )
 
     # Tensors
     t, m = tlr_model(rng)
     add("dtype-f32", pack(t, m, {"gate.bias": "F32"}), "dtype", "gate.bias")
-    edit_tensor(tlr_model, "gate.bias", None, "missing_tensor", "gate.bias", "no-gate-bias")
     edit_tensor(
-        tlr_model, "gate.factor.7", np.zeros((3, 1, 4)), "unexpected_tensor",
-        "gate.factor.7", "factor-of-missing-mode",
+        tlr_model, "gate.bias", None, "missing_tensor", "gate.bias", "no-gate-bias"
     )
     edit_tensor(
-        tlr_model, "weights", np.zeros(2), "unexpected_tensor", "weights",
+        tlr_model,
+        "gate.factor.7",
+        np.zeros((3, 1, 4)),
+        "unexpected_tensor",
+        "gate.factor.7",
+        "factor-of-missing-mode",
+    )
+    edit_tensor(
+        tlr_model,
+        "weights",
+        np.zeros(2),
+        "unexpected_tensor",
+        "weights",
         "unknown-tensor",
     )
     edit_tensor(
-        tme_model, "expert.0.bias", np.zeros(3), "shape", "expert.0.bias",
+        tme_model,
+        "expert.0.bias",
+        np.zeros(3),
+        "shape",
+        "expert.0.bias",
         "bias-wrong-length",
     )
     edit_tensor(
-        tme_model, "expert.0.factor.1", np.zeros((2, 1, 3)), "rank_mismatch",
-        "expert.0.factor.1", "rank-mismatch",
+        tme_model,
+        "expert.0.factor.1",
+        np.zeros((2, 1, 3)),
+        "rank_mismatch",
+        "expert.0.factor.1",
+        "rank-mismatch",
     )
     edit_tensor(
-        tme_model, "expert.2.bias", np.zeros(2), "expert_count", "expert.2.bias",
+        tme_model,
+        "expert.2.bias",
+        np.zeros(2),
+        "expert_count",
+        "expert.2.bias",
         "extra-expert",
     )
     edit_tensor(
-        tlr_model, "gate.factor.0", np.zeros((3, 300, 4)), "too_large",
-        "gate.factor.0", "rank-over-cap",
+        tlr_model,
+        "gate.factor.0",
+        np.zeros((3, 300, 4)),
+        "too_large",
+        "gate.factor.0",
+        "rank-over-cap",
     )
     nan = tlr_model(rng)[0]["gate.factor.0"].copy()
     nan[1, 0, 2] = np.nan
-    edit_tensor(tlr_model, "gate.factor.0", nan, "non_finite", "gate.factor.0", "nan-factor")
     edit_tensor(
-        trr_model, "expert.0.bias", np.array([np.inf]), "non_finite", "expert.0.bias",
+        tlr_model, "gate.factor.0", nan, "non_finite", "gate.factor.0", "nan-factor"
+    )
+    edit_tensor(
+        trr_model,
+        "expert.0.bias",
+        np.array([np.inf]),
+        "non_finite",
+        "expert.0.bias",
         "inf-bias",
     )
     edit_tensor(
-        tme_model, "expert.1.covariance", None, "missing_tensor", "expert.1.covariance",
+        tme_model,
+        "expert.1.covariance",
+        None,
+        "missing_tensor",
+        "expert.1.covariance",
         "no-covariance",
     )
     edit_tensor(
-        tme_model, "expert.1.covariance", np.array([[1.0, 0.5], [0.4, 1.0]]),
-        "covariance", "expert.1.covariance", "covariance-asymmetric",
+        tme_model,
+        "expert.1.covariance",
+        np.array([[1.0, 0.5], [0.4, 1.0]]),
+        "covariance",
+        "expert.1.covariance",
+        "covariance-asymmetric",
     )
     edit_tensor(
-        tme_model, "expert.1.covariance", np.array([[1.0, 2.0], [2.0, 1.0]]),
-        "covariance", "expert.1.covariance", "covariance-indefinite",
+        tme_model,
+        "expert.1.covariance",
+        np.array([[1.0, 2.0], [2.0, 1.0]]),
+        "covariance",
+        "expert.1.covariance",
+        "covariance-indefinite",
     )
     edit_tensor(
-        tme_model, "expert.1.covariance", np.zeros((2, 2)), "covariance",
-        "expert.1.covariance", "covariance-zero",
+        tme_model,
+        "expert.1.covariance",
+        np.zeros((2, 2)),
+        "covariance",
+        "expert.1.covariance",
+        "covariance-zero",
     )
     # Load work: a trr of six modes of 16 (P = 2^24, one output) and rank 64 folds
     # 2^24 x 64 x 2 multiply-adds, over the 2^31 cap, from a 49 KB file.
@@ -248,13 +327,17 @@ def cases() -> list[tuple[str, bytes, str, str | None]]:
         ('["a", "b"]', "classes-too-few"),
         ('["a", "b", "a"]', "classes-duplicate"),
         ('[1, "b", "c"]', "classes-mixed-types"),
-        ('[[1], [2], [3]]', "classes-lists"),
+        ("[[1], [2], [3]]", "classes-lists"),
         ("a, b, c", "classes-not-json"),
         ("[1, 2.0, 2]", "classes-duplicate-number"),
     ]:
         edit_meta(tlr_model, "classes", value, "invalid_metadata", "classes", name)
     edit_meta(
-        tlr_model, "target_ndim", "2", "invalid_metadata", "target_ndim",
+        tlr_model,
+        "target_ndim",
+        "2",
+        "invalid_metadata",
+        "target_ndim",
         "target-ndim-on-tlr",
     )
     return out
