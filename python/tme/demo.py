@@ -22,7 +22,7 @@ from .experiments._report import iterate
 from .mixture import TensorMixtureOfExperts
 from .ridge import TensorRidge
 
-__all__ = ["run_demo"]
+__all__ = ["plot_latency", "run_demo"]
 
 
 def _rmse(pred: np.ndarray, truth: np.ndarray) -> float:
@@ -180,15 +180,60 @@ def _plot(
     activations = folder / "activations.png"
     fig.savefig(activations, dpi=90)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.hist(
-        latency / 1000.0, bins=np.linspace(0, np.percentile(latency, 99.9) / 1000, 60)
-    )
-    ax.set_xlabel("predict_one latency, us")
-    ax.set_ylabel("frames")
-    fig.tight_layout()
-    hist = folder / "latency.png"
-    fig.savefig(hist, dpi=90)
-    plt.close(fig)
+    hist = plot_latency(latency, folder / "latency.png", plt)
     write(f"plots: {activations.name}, {hist.name}")
     return [activations, hist]
+
+
+def plot_latency(latency_ns: np.ndarray, path: Path, plt: Any) -> Path:
+    """Histogram of per-sample latencies on log axes, percentiles and maximum marked.
+
+    On a linear axis the bulk sits in the first few bars and a rare slow call (a page
+    fault, the scheduler: 4 ms against 2 us) falls off the chart or squeezes the rest
+    into one bar; log-spaced bins on a log axis show both, and log counts keep the
+    single slowest calls visible.
+
+    Parameters
+    ----------
+    latency_ns : ndarray of shape (n,)
+        Latencies in nanoseconds, all > 0.
+    path : pathlib.Path
+        The PNG to write.
+    plt : module
+        ``matplotlib.pyplot``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    us = np.asarray(latency_ns, dtype=float) / 1000.0
+    us = np.maximum(us, 1e-3)  # a 0 ns reading (coarse clock) has no log
+    low, high = us.min(), us.max()
+    # At least a factor 2 of range, so that equal readings still make a bar.
+    bins = np.geomspace(low / 1.2, max(high * 1.2, low * 2), 60)
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    ax.hist(us, bins=bins, color="tab:blue", alpha=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    marks = zip(
+        ("p50", "p99", "p99.9"),
+        np.percentile(us, [50, 99, 99.9]),
+        ("tab:green", "tab:orange", "tab:red"),
+        strict=True,
+    )
+    for name, value, colour in marks:
+        ax.axvline(value, color=colour, lw=1.5, label=f"{name} {value:.2f} us")
+    ax.axvline(high, color="black", lw=1.2, ls="--", label=f"max {high:.1f} us")
+    ax.set_xlabel("predict_one latency, us (log scale)")
+    ax.set_ylabel("frames (log scale)")
+    ax.set_title(
+        f"per-sample latency over {len(us)} frames: p50 "
+        f"{np.percentile(us, 50):.2f} us, max {high:.1f} us",
+        fontsize=10,
+    )
+    ax.legend(fontsize=8, loc="upper center")  # the bulk is left, the max right
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
