@@ -475,29 +475,20 @@ fn non_regular_paths_are_refused_before_reading() {
         .status()
         .expect("mkfifo runs");
     assert!(status.success());
-    let err = Model::load(&fifo).unwrap_err();
-    assert!(
+    let is_fifo = |err: &Error| {
         matches!(
-            &err,
+            err,
             Error::NotAFile {
                 found: "a FIFO",
                 ..
             }
-        ),
-        "{err:?}"
-    );
+        )
+    };
+    let err = Model::load(&fifo).unwrap_err();
+    assert!(is_fifo(&err), "{err:?}");
     assert!(err.to_string().contains("model.fifo"), "{err}");
     let err = tme_core::control::ControlConfig::load(&fifo).unwrap_err();
-    assert!(
-        matches!(
-            &err,
-            Error::NotAFile {
-                found: "a FIFO",
-                ..
-            }
-        ),
-        "{err:?}"
-    );
+    assert!(is_fifo(&err), "{err:?}");
     let err = Model::load("/dev/zero").unwrap_err();
     assert!(
         matches!(
