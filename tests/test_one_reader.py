@@ -98,20 +98,18 @@ def near_singular(rng: np.random.Generator, n: int) -> np.ndarray:
     return 0.5 * (s + s.T)
 
 
-def verdict_pair(data: bytes) -> tuple[str, str]:
-    """(tme.read_model + rebuild, tme.Predictor) verdicts for one file."""
+def verdict_pair(data: bytes, path: Path) -> tuple[str, str]:
+    """(tme.load, tme.Predictor.load) verdicts for one file, written at ``path``."""
+    path.write_bytes(data)
 
     def run(read):
         try:
-            read()
+            read(path)
             return "accepted"
         except tme.ModelFormatError as exc:
             return exc.kind
 
-    return (
-        run(lambda: tme.io.from_model_file(tme.read_model(data))),
-        run(lambda: tme.Predictor.from_bytes(data)),
-    )
+    return run(tme.load), run(tme.Predictor.load)
 
 
 ISSUE_CASES = [
@@ -131,7 +129,7 @@ def sweep_matrices() -> list[np.ndarray]:
     return mats
 
 
-def test_near_singular_covariance_sweep_same_verdict_everywhere():
+def test_near_singular_covariance_sweep_same_verdict_everywhere(tmp_path):
     # Decimal scales 1e-300 .. 1e300: every file gets one verdict from both readers.
     scales = 10.0 ** np.arange(-300, 301, 25)
     seen = set()
@@ -142,7 +140,9 @@ def test_near_singular_covariance_sweep_same_verdict_everywhere():
                 cov = base * s
             if not np.all(np.isfinite(cov)):
                 continue
-            load_verdict, core_verdict = verdict_pair(covariance_file(cov))
+            load_verdict, core_verdict = verdict_pair(
+                covariance_file(cov), tmp_path / "m.tme"
+            )
             n_cases += 1
             assert load_verdict == core_verdict, (base.tolist(), s)
             seen.add(load_verdict)
@@ -151,7 +151,7 @@ def test_near_singular_covariance_sweep_same_verdict_everywhere():
     assert seen == {"accepted", "covariance"}
 
 
-def test_covariance_verdict_does_not_depend_on_scale():
+def test_covariance_verdict_does_not_depend_on_scale(tmp_path):
     # Scaling by a power of two is exact, so the rule (Cholesky of S / max|S| with a
     # pivot margin of n eps) must give one verdict at every such scale that keeps
     # the entries normal floats (docs/format.md). Without the division by the
@@ -163,28 +163,31 @@ def test_covariance_verdict_does_not_depend_on_scale():
         low = int(np.ceil(np.log2(fi.tiny) - np.log2(nonzero.min()))) + 1
         high = int(np.floor(np.log2(fi.max) - np.log2(nonzero.max()))) - 1
         exps = np.unique(np.linspace(low, high, 25).astype(int))
-        found = {verdict_pair(covariance_file(np.ldexp(base, int(e))))[0] for e in exps}
+        found = {
+            bytes_verdict(tme.Predictor.from_bytes, covariance_file(np.ldexp(base, e)))
+            for e in exps.tolist()
+        }
         assert len(found) == 1, (base.tolist(), found)
 
 
-def test_path_versions_agree_on_a_sample_of_the_sweep(tmp_path):
+def bytes_verdict(read, data: bytes) -> str:
+    try:
+        read(data)
+        return "accepted"
+    except tme.ModelFormatError as exc:
+        return exc.kind
+
+
+def test_bytes_versions_agree_on_a_sample_of_the_sweep(tmp_path):
     rng = np.random.default_rng(3)
     for i in range(40):
         cov = near_singular(rng, 2 + i % 2) * 10.0 ** rng.integers(-300, 300)
-        path = tmp_path / f"m{i}.tme"
-        path.write_bytes(covariance_file(cov))
-        pair = verdict_pair(path.read_bytes())
-        try:
-            tme.load(path)
-            by_path = "accepted"
-        except tme.ModelFormatError as exc:
-            by_path = exc.kind
-        try:
-            tme.Predictor.load(path)
-            core_path = "accepted"
-        except tme.ModelFormatError as exc:
-            core_path = exc.kind
-        assert (by_path, core_path) == pair
+        data = covariance_file(cov)
+        by_bytes = (
+            bytes_verdict(lambda d: tme.io.from_model_file(tme.read_model(d)), data),
+            bytes_verdict(tme.Predictor.from_bytes, data),
+        )
+        assert by_bytes == verdict_pair(data, tmp_path / f"m{i}.tme")
 
 
 def test_unknown_metadata_keys_are_kept_by_both(tmp_path):
