@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 import tme
+from _tolerance import (
+    abs_dense,
+    central_difference_bound,
+    gamma,
+    softmax_loss_error,
+)
+from scipy.special import softmax
 from sklearn.linear_model import LogisticRegression
-from tme import _base
+from tme import _base, _cp
 from tme.logistic import softmax_objective
 
 
@@ -25,6 +32,12 @@ def test_analytic_gradient_matches_finite_differences(rng, shape):
         factors, bias, unfolded, targets, weights, alpha
     )
     h = 1e-6
+    # derived bound: truncation, rounding of the losses, of the step and of the
+    # analytic gradient (_tolerance.central_difference_bound)
+    err = softmax_loss_error(X, factors, bias, targets, weights, alpha)
+    p = X[0].size
+    m = n + p + len(shape) + rank + k + 3
+    a_max = float(np.max(np.abs(X.reshape(n, -1)) @ abs_dense(factors).T + abs(bias)))
     for d in range(len(shape)):
         numeric = np.zeros_like(factors[d])
         for idx in np.ndindex(*factors[d].shape):
@@ -36,7 +49,14 @@ def test_analytic_gradient_matches_finite_differences(rng, shape):
                 softmax_objective(plus, bias, unfolded, targets, weights, alpha)[0]
                 - softmax_objective(minus, bias, unfolded, targets, weights, alpha)[0]
             ) / (2 * h)
-        np.testing.assert_allclose(grads[d], numeric, rtol=1e-5, atol=1e-6)
+        v = np.abs(_cp.block_features(unfolded[d], factors, d))  # (K, n, I_d R)
+        v = v.reshape(k, n, -1, rank).transpose(0, 3, 2, 1)  # (K, R, I_d, n)
+        tol = central_difference_bound(
+            v**3 @ weights, v @ weights, err, h, factors[d], grads[d], m, a_max
+        )
+        assert np.all(np.abs(grads[d] - numeric) <= tol), np.max(
+            np.abs(grads[d] - numeric) / tol
+        )
     numeric_b = np.zeros(k)
     for i in range(k):
         e = np.zeros(k)
@@ -45,7 +65,9 @@ def test_analytic_gradient_matches_finite_differences(rng, shape):
             softmax_objective(factors, bias + e, unfolded, targets, weights, alpha)[0]
             - softmax_objective(factors, bias - e, unfolded, targets, weights, alpha)[0]
         ) / (2 * h)
-    np.testing.assert_allclose(grad_bias, numeric_b, rtol=1e-5, atol=1e-6)
+    w = weights.sum()
+    tol = central_difference_bound(w, w, err, h, bias, grad_bias, m, a_max)
+    assert np.all(np.abs(grad_bias - numeric_b) <= tol)
     # the documented objective: weighted cross-entropy + alpha * squared norms
     dense = [
         np.einsum("ri,rj->ij", *(f[c] for f in factors)) if len(shape) == 2 else None
@@ -60,7 +82,8 @@ def test_analytic_gradient_matches_finite_differences(rng, shape):
         expected = -np.sum(weights[:, None] * targets * logp) + alpha * sum(
             np.sum(f**2) for f in factors
         )
-        assert loss == pytest.approx(expected, rel=1e-12)
+        # two evaluations of the loss, each within softmax_loss_error
+        assert loss == pytest.approx(expected, abs=2 * err)
 
 
 def test_separable_tensor_classes_are_classified_correctly(rng):
@@ -73,7 +96,8 @@ def test_separable_tensor_classes_are_classified_correctly(rng):
     assert list(clf.classes_) == ["high", "low", "mid"]
     assert clf.score(X, y) > 0.97
     proba = clf.predict_proba(X)
-    np.testing.assert_allclose(proba.sum(axis=1), 1.0, rtol=1e-12)
+    # K quotients e_k / sum e, then summed: 2K + 1 roundings
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0, rtol=gamma(2 * 3 + 1))
     assert clf.decision_function(X).shape == (n, 3)
     binary = (score > 0).astype(int)
     clf2 = tme.TensorLogisticRegression(alpha=1e-4, random_state=0).fit(X, binary)
@@ -89,9 +113,33 @@ def test_order_one_equals_multinomial_logistic_regression(rng):
     ours = tme.TensorLogisticRegression(alpha=alpha, tol=1e-10).fit(X, y)
     # sklearn minimises C * sum(logloss) + 0.5 * sum_k ||w_k||^2, so C = 1 / (2 alpha)
     ref = LogisticRegression(C=1 / (2 * alpha), tol=1e-12, max_iter=10_000).fit(X, y)
-    np.testing.assert_allclose(
-        ours.predict_proba(X), ref.predict_proba(X), rtol=1e-5, atol=1e-7
-    )
+    # Two optimisers stopped near one strictly convex minimum: |theta_a - theta_b|
+    # <= (|grad_a| + |grad_b|) / mu, mu the least Hessian eigenvalue off the
+    # softmax's shift direction (first order: the points are close), the gradients
+    # computed here (plus their rounding); then |dp_nk| <= |x~_n| |dtheta| / 2.
+    xt = np.c_[X, np.ones(n)]
+    t = np.eye(3)[y]
+
+    def gradient(coef, intercept):
+        prob = softmax(X @ coef.T + intercept, axis=1)
+        g = np.c_[(prob - t).T @ X + 2 * alpha * coef, (prob - t).sum(axis=0)]
+        terms = np.abs(prob - t).T @ np.abs(xt)
+        terms[:, :p] += 2 * alpha * np.abs(coef)
+        return float(np.linalg.norm(g) + gamma(n + p + 6) * np.linalg.norm(terms))
+
+    prob = ours.predict_proba(X)
+    hess = np.zeros((3 * (p + 1), 3 * (p + 1)))
+    for i in range(n):
+        curvature = np.diag(prob[i]) - np.outer(prob[i], prob[i])
+        hess += np.kron(curvature, np.outer(xt[i], xt[i]))
+    hess += np.kron(np.eye(3), np.diag(np.r_[np.full(p, 2 * alpha), 0.0]))
+    shift = np.kron(np.ones(3), np.r_[np.zeros(p), 1.0]) / np.sqrt(3)
+    mu = np.linalg.eigvalsh(hess + np.trace(hess) * np.outer(shift, shift))[0]
+    dist = (
+        gradient(ours.coef_, ours.intercept_) + gradient(ref.coef_, ref.intercept_)
+    ) / mu
+    bound = 0.5 * np.linalg.norm(xt, axis=1)[:, None] * dist + 2 * gamma(p + 8)
+    assert np.all(np.abs(prob - ref.predict_proba(X)) <= bound)
 
 
 def test_soft_one_hot_targets_equal_labels(rng):
@@ -100,9 +148,8 @@ def test_soft_one_hot_targets_equal_labels(rng):
     labels = tme.TensorLogisticRegression(rank=2, random_state=0).fit(X, y)
     soft = tme.TensorLogisticRegression(rank=2, random_state=0).fit(X, np.eye(3)[y])
     np.testing.assert_array_equal(soft.classes_, [0, 1, 2])
-    np.testing.assert_allclose(
-        soft.predict_proba(X), labels.predict_proba(X), rtol=1e-10
-    )
+    # labels are made one-hot before the fit: the same computation, the same bits
+    np.testing.assert_array_equal(soft.predict_proba(X), labels.predict_proba(X))
 
 
 def test_soft_targets_are_matched_in_the_limit(rng):

@@ -6,6 +6,19 @@ from functools import reduce
 import numpy as np
 import pytest
 import tme
+from _tolerance import (
+    assert_normwise,
+    assert_within,
+    forward_bounds,
+    gamma,
+    linear_cond,
+    mixture_loglik_bound,
+    residual_cond,
+    responsibilities,
+    ridge_cond,
+    solve_bound,
+    unfold,
+)
 from conftest import low_rank
 from sklearn.exceptions import ConvergenceWarning
 
@@ -114,7 +127,11 @@ def test_predictive_covariance_is_the_mixture_moment(rng):
     g = model.gate_probabilities(X[:5])
     mu = model.predict_experts(X[:5])
     y = model.predict(X[:5])
-    np.testing.assert_allclose(y, np.einsum("nk,nkj->nj", g, mu), rtol=1e-12)
+    # two evaluations of sum_k g_k mu_k (K products and sums), and of the moment
+    # form against the stable one below (forward_bounds)
+    y_tol = 2 * gamma(2 + 1) * np.einsum("nk,nkj->nj", g, np.abs(mu))
+    assert_within(y, np.einsum("nk,nkj->nj", g, mu), y_tol)
+    cov_tol = forward_bounds(model.to_bytes(), X[:5])["covariance"]
     cov = model.predict_covariance(X[:5])
     for i in range(5):
         expected = sum(
@@ -122,7 +139,7 @@ def test_predictive_covariance_is_the_mixture_moment(rng):
             * (model.covariances_[k] + np.outer(mu[i, k] - y[i], mu[i, k] - y[i]))
             for k in range(2)
         )
-        np.testing.assert_allclose(cov[i], expected, rtol=1e-9, atol=1e-12)
+        assert_within(cov[i], expected, cov_tol[i])
         assert np.linalg.eigvalsh(cov[i]).min() > 0
 
 
@@ -140,9 +157,13 @@ def test_bic_formula_and_likelihood(rng):
     var = model.covariances_[:, 0, 0]
     dens = g * np.exp(-0.5 * (y[:, None] - mu) ** 2 / var) / np.sqrt(2 * np.pi * var)
     ll = np.sum(np.log(dens.sum(axis=1)))
-    assert model.log_likelihood(X, y) == pytest.approx(ll, rel=1e-9)
+    # two evaluations of one log-likelihood (mixture_loglik_bound); the BIC adds
+    # the rounding of -2 ll + k log n
+    tol = mixture_loglik_bound(model, X, y)
+    assert model.log_likelihood(X, y) == pytest.approx(ll, rel=0, abs=tol)
+    bic = -2 * ll + model.n_parameters() * np.log(300)
     assert model.bic(X, y) == pytest.approx(
-        -2 * ll + model.n_parameters() * np.log(300), rel=1e-9
+        bic, rel=0, abs=2 * tol + gamma(3) * abs(bic)
     )
 
 
@@ -159,7 +180,11 @@ def test_extreme_scales_stay_finite(rng):
         assert np.all(np.isfinite(model.log_likelihood_))
         assert np.all(np.isfinite(model.predict(X)))
         floor = model.reg_covar * np.var(scale * y)
-        assert np.all(np.linalg.eigvalsh(model.covariances_) >= floor * (1 - 1e-9))
+        # Sigma = (scatter + diag(penalty + eps)) / mass >= eps / mass with mass <= n
+        # (a sum of n responsibilities <= 1, off by gamma(n)), eps = reg n var(y)
+        # (var: 2n + 4 roundings, here and in the fit), the sum and quotient: 4
+        tol = gamma(3 * len(y) + 8)
+        assert np.all(np.linalg.eigvalsh(model.covariances_) >= floor * (1 - tol))
 
 
 def test_collapsed_expert_is_kept_with_a_warning(rng):
@@ -241,19 +266,57 @@ def test_moment_and_direct_paths_agree(rng, monkeypatch, shape):
             )
         ridge = tme.TensorRidge(rank=2, random_state=0).fit(X, Y)
         fits[flag, "trr"] = ridge
-    # the start and one EM iteration give the same numbers up to rounding (over
-    # many iterations the gate's L-BFGS amplifies rounding differences)
-    np.testing.assert_allclose(
-        fits[True, 1].log_likelihood_, fits[False, 1].log_likelihood_, rtol=1e-9
+    # Compared: what the expert blocks produce after the start and one M-step. The
+    # gate starts bitwise equal on both paths (its start does not see the experts),
+    # so the expert means and covariances differ only by the two forms' rounding.
+    # Not compared: the gate after the M-step, and so predict and
+    # log_likelihood_[1]. It is the same code on both paths, but 10 unconverged
+    # L-BFGS iterations per block on separable gate data: here they turn a 1e-16
+    # change of the responsibilities into 3e-9 in the gate weights (issue 9), a
+    # sensitivity no condition number of the problem bounds.
+    direct, moment = fits[False, 1], fits[True, 1]
+    n, p, d, j = len(X), X[0].size, len(shape), Y.shape[1]
+    unfolded = unfold(X, shape)
+    resp = responsibilities(direct, X, Y)
+    cond = max(
+        ridge_cond(unfolded, f, resp[:, e], direct.expert_alpha)
+        for e, f in enumerate(direct.expert_factors_)
     )
-    np.testing.assert_allclose(
-        fits[True, 1].predict(X), fits[False, 1].predict(X), rtol=1e-9, atol=1e-12
+    # Each block solve errs by solve_bound(cond, m): its Gram matrix and right side
+    # sum at most n + 2P terms (the moments: n samples, then two P-index
+    # contractions) and LU adds 3F, F = I_d R. The start runs 50 sweeps of d
+    # solves; an ALS step does not amplify the error it is handed (a descent step
+    # near a strict minimum), so errors add, on both paths (2x). The E-step sees
+    # the start's means through the residuals y - mu (amplification amp), which
+    # perturbs the M-step's systems (cond times that), whose j * d solves add
+    # their own rounding; the means evaluate the weights with mean_cond.
+    m = n + 2 * p + 3 * max(shape) * 2
+    amp = residual_cond(Y, direct.predict_experts(X), resp)
+    delta = 2 * 50 * d * solve_bound(cond, m)
+    delta = 2 * cond * amp * delta + 2 * j * d * solve_bound(cond, m)
+    mean_cond = max(
+        linear_cond(X, f, b)
+        for f, b in zip(direct.expert_factors_, direct.expert_bias_, strict=True)
     )
-    np.testing.assert_allclose(
-        fits[True, 1].covariances_, fits[False, 1].covariances_, rtol=1e-9
+    mean_bound = mean_cond * delta + gamma(p + d + 4)
+    assert_normwise(
+        moment.predict_experts(X), direct.predict_experts(X), mean_bound, "means"
     )
-    np.testing.assert_allclose(
-        fits[True, "trr"].coef_, fits[False, "trr"].coef_, rtol=1e-7, atol=1e-9
+    # scatter of the residuals: 2 |dmu| |r| from the means, and the rounding of the
+    # moment form (|y| + |mu|)^2 - 2 |y| |mu| ... relative to |r|^2
+    cov_bound = amp * (2 * mean_bound + gamma(m) * amp)
+    assert_normwise(moment.covariances_, direct.covariances_, cov_bound, "covariances")
+    # TensorRidge: n_iter_ equal sweeps of d block solves on each path (the stopping
+    # test sees objectives that differ by ~eps, far from its 1e-6 threshold); the
+    # dense coef_ is free of the CP scaling indeterminacy the factors have.
+    ridge = fits[False, "trr"]
+    assert fits[True, "trr"].n_iter_ == ridge.n_iter_
+    cond = ridge_cond(unfolded, ridge.factors_, np.ones(n), ridge.alpha)
+    assert_normwise(
+        fits[True, "trr"].coef_,
+        ridge.coef_,
+        2 * ridge.n_iter_ * d * solve_bound(cond, m),
+        "TensorRidge coef_",
     )
 
 
@@ -290,7 +353,9 @@ def test_log_likelihood_checks_y_and_survives_a_saturated_gate(rng):
     logits += model.gate_bias_ - model._gate_weights @ model.input_mean_.reshape(-1)
     log_gate = logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
     expected = np.sum(np.logaddexp(log_gate[:, 0] + comp[0], log_gate[:, 1] + comp[1]))
-    assert model.log_likelihood(X, Y) == pytest.approx(expected, rel=1e-9)
+    # two evaluations (mixture_loglik_bound; the logits' rounding grows with 2000)
+    tol = mixture_loglik_bound(model, X, Y)
+    assert model.log_likelihood(X, Y) == pytest.approx(expected, rel=0, abs=tol)
 
 
 def test_failed_fit_leaves_the_estimator_as_it_was(rng):
@@ -338,12 +403,13 @@ def test_nested_lists_are_tensor_input(rng):
     a = tme.TensorRidge(random_state=0).fit(X, y)
     b = tme.TensorRidge(random_state=0).fit(X.tolist(), y.tolist())
     assert b.input_shape_ == (2, 3)
-    np.testing.assert_allclose(b.predict(X.tolist()), a.predict(X), rtol=1e-12)
+    # the lists convert to the same float64 array: the same computation, same bits
+    np.testing.assert_array_equal(b.predict(X.tolist()), a.predict(X))
 
 
 def test_overflowing_inputs_say_so(rng):
+    # TensorRidge now fits such data, rescaled (tests/test_edge_cases.py); the
+    # mixture's covariances, squares of y, have no float64 value
     X = rng.normal(size=(30, 2, 3)) * 1e160
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # NumPy's own overflow note
-        with pytest.raises(ValueError, match="too large"):
-            tme.TensorRidge().fit(X, rng.normal(size=30) * 1e160)
+    with pytest.raises(ValueError, match=r"covariances_ overflow float64"):
+        tme.TensorMixtureOfExperts(random_state=0).fit(X, rng.normal(size=30) * 1e160)

@@ -4,6 +4,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from _tolerance import forward_bounds
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -17,9 +18,10 @@ def test_readme_example_runs(tmp_path, monkeypatch):
     assert (tmp_path / "model.tme").exists()
     np.testing.assert_array_equal(scope["same"], scope["model"].predict(scope["X"]))
     assert scope["model"].score(scope["X"], scope["y"]) > 0.9
-    np.testing.assert_allclose(
-        scope["out"], scope["model"].predict(scope["X"][:1]), rtol=1e-12
-    )
+    # the Rust core against NumPy: two orders of the same sums (forward_bounds)
+    model, x = scope["model"], scope["X"][:1]
+    err = np.abs(scope["out"] - model.predict(x)[0])
+    assert np.all(err <= forward_bounds(model.to_bytes(), x)["prediction"][0])
 
 
 def test_readme_control_loop_runs(tmp_path, monkeypatch):

@@ -5,6 +5,17 @@ import warnings
 import numpy as np
 import pytest
 import tme
+from _tolerance import (
+    abs_dense,
+    als_stop_bound,
+    assert_normwise,
+    gamma,
+    linear_cond,
+    ridge_cond,
+    ridge_objective,
+    solve_bound,
+    unfold,
+)
 from conftest import low_rank
 from sklearn.exceptions import ConvergenceWarning, NotFittedError
 from sklearn.model_selection import GridSearchCV
@@ -46,7 +57,7 @@ def test_als_objective_never_increases(rng):
     w = rng.uniform(0.5, 2.0, size=n)
     targets = Y.T.copy()
     factors = _cp.init_factors(rng.normal(size=(2, 5, 4, 3)), 2, rng)
-    values = []
+    values, errs = [], []
     for _ in range(25):
         factors, bias, _, _ = fit_ridge_factors(
             unfolded, targets, w, factors, alpha, 1, 0.0
@@ -56,8 +67,23 @@ def test_als_objective_never_increases(rng):
             np.sum(w * (targets - fitted) ** 2)
             + alpha * _cp.factor_norms_sq(factors).sum()
         )
+        # rounding of this evaluation: fitted values off by e (P products of
+        # D + 1 numbers, R terms, the bias), so r^2 by 2 |r| e; then 2n + 3 sums
+        # and products, and the penalty's 2 * 2 * 12 squares
+        terms = abs_dense(factors) @ np.abs(Xc).T + np.abs(bias)[:, None]
+        e = gamma(Xc.shape[1] + 3 + 2 + 1) * terms
+        r = np.abs(targets - fitted)
+        rounding = np.sum(w * (2 * r * e + gamma(2 * n + 3) * r**2))
+        errs.append(rounding + gamma(48) * alpha * _cp.factor_norms_sq(factors).sum())
+        # and the sweep's rebalance moves the tensor by its scales' rounding (as in
+        # test_tensor.py::test_rebalance_keeps_tensor_and_lowers_penalty)
+        logs = np.abs(np.log([np.linalg.norm(f, axis=2) for f in factors])).max()
+        errs[-1] += np.sum(w * 2 * r * gamma(4 * 3 + 4) * (1 + logs) * terms)
+    # exact ALS never increases the objective; a computed block solve misses its
+    # minimum by (dc^T A dc, second order in rounding): the steps rise by at most
+    # the rounding of the two evaluations
     steps = np.diff(values)
-    assert np.all(steps <= 1e-9 * np.abs(values[1:])), steps.max()
+    assert np.all(steps <= np.add(errs[1:], errs[:-1])), steps.max()
     assert values[-1] < values[0]
 
 
@@ -70,11 +96,22 @@ def test_order_one_equals_closed_form_ridge(rng):
     # weighted ridge with an unpenalised intercept, solved on the augmented system
     A = np.hstack([X, np.ones((n, 1))])
     P = np.diag(np.r_[np.full(p, alpha), 0.0])
-    sol = np.linalg.solve(A.T @ (sw[:, None] * A) + P, A.T @ (sw * y))
-    np.testing.assert_allclose(model.coef_, sol[:p], rtol=1e-9)
-    assert model.intercept_ == pytest.approx(sol[p], rel=1e-9)
+    lhs = A.T @ (sw[:, None] * A) + P
+    sol = np.linalg.solve(lhs, A.T @ (sw * y))
+    # Two exact solves of one ridge: the augmented system here, the weighted centred
+    # one in the fit, each within solve_bound of its condition number (Higham Thm
+    # 7.2). Centring rounds relative to |X|, not |Xc|: (|X| / |Xc|)^2 more, and the
+    # raw intercept b - <w, mean> adds |mean| times the error of w.
+    mean = np.average(X, axis=0, weights=sw)
+    centred = (X - mean).T @ (sw[:, None] * (X - mean)) + alpha * np.eye(p)
+    grow = (np.linalg.norm(X) / np.linalg.norm(X - mean)) ** 2
+    bound = solve_bound(np.linalg.cond(lhs), n + p + 1) + (
+        1 + np.linalg.norm(mean)
+    ) * solve_bound(grow * np.linalg.cond(centred), 2 * n + p)
+    assert_normwise(np.r_[model.coef_, model.intercept_], sol, bound, "coef")
     assert model.n_iter_ == 1
-    np.testing.assert_allclose(model.predict(X), A @ sol, rtol=1e-9)
+    spread = np.linalg.norm(A, 2) * np.linalg.norm(sol) / np.linalg.norm(A @ sol)
+    assert_normwise(model.predict(X), A @ sol, spread * bound + gamma(p + 2), "pred")
 
 
 def test_weight_two_equals_repeating_the_sample(rng):
@@ -89,8 +126,28 @@ def test_weight_two_equals_repeating_the_sample(rng):
     repeated = tme.TensorRidge(rank=2, tol=1e-10, max_iter=500, random_state=0).fit(
         Xr, yr
     )
-    np.testing.assert_allclose(weighted.coef_, repeated.coef_, rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(weighted.predict(X), repeated.predict(X), rtol=1e-6)
+    # Two ALS paths of one problem (weights 2 or repeated rows: other rounding).
+    # Rounding: each of the sweeps' 2 block solves within solve_bound (m: the n
+    # samples and the P-term features, LU 3F), errors adding as in test_mixture's
+    # moment/direct test; stopping: als_stop_bound if they stopped apart. Compared
+    # on the training predictions, and (coef_, intercept_) through sigma_min of the
+    # design, which is all that links them to the predictions.
+    n, p, f = len(X), X[0].size, 5 * 2
+    cond = ridge_cond(unfold(X, (4, 5)), weighted.factors_, sw, weighted.alpha)
+    sweeps = max(weighted.n_iter_, repeated.n_iter_)
+    pred = weighted.predict(X)
+    bound = 2 * sweeps * 2 * solve_bound(cond, len(Xr) + 2 * p + 3 * f)
+    bound *= linear_cond(X, weighted.factors_, weighted.bias_, weighted.input_mean_)
+    objective = ridge_objective(weighted, X, y, sw)
+    bound += als_stop_bound(
+        weighted.n_iter_, repeated.n_iter_, 2, 1e-10, objective
+    ) / np.linalg.norm(pred)
+    assert_normwise(repeated.predict(X), pred, bound, "predictions")
+    design = np.c_[X.reshape(n, -1), np.ones(n)]
+    theta = np.r_[weighted.coef_.ravel(), weighted.intercept_]
+    grow = np.linalg.norm(pred) / np.linalg.svd(design, compute_uv=False)[-1]
+    theta_r = np.r_[repeated.coef_.ravel(), repeated.intercept_]
+    assert_normwise(theta_r, theta, bound * grow / np.linalg.norm(theta), "coef")
 
 
 def test_multi_output_equals_separate_fits(rng):
@@ -98,10 +155,29 @@ def test_multi_output_equals_separate_fits(rng):
     joint = tme.TensorRidge(rank=2, tol=1e-10, random_state=0).fit(X, Y)
     assert joint.coef_.shape == (3, 5, 6)
     assert joint.predict(X).shape == (3 * 0 + 200, 3)
+    # Output j fitted in a batch (other GEMM shapes: other rounding) and alone, and
+    # stopped by different rules (the joint fit tests the sum over outputs, so its
+    # extra sweeps lower output j's objective by <= tol * the joint objective): as
+    # in test_weight_two_equals_repeating_the_sample, rounding plus als_stop_bound.
+    n, p, f = len(X), X[0].size, 6 * 2
+    design = np.c_[X.reshape(n, -1), np.ones(n)]
+    smin = np.linalg.svd(design, compute_uv=False)[-1]
+    objective = ridge_objective(joint, X, Y)
     for j in range(3):
         single = tme.TensorRidge(rank=2, tol=1e-10, random_state=0).fit(X, Y[:, j])
-        np.testing.assert_allclose(joint.coef_[j], single.coef_, rtol=1e-6, atol=1e-8)
-        np.testing.assert_allclose(joint.intercept_[j], single.intercept_, rtol=1e-6)
+        cond = ridge_cond(unfold(X, (5, 6)), single.factors_, np.ones(n), single.alpha)
+        sweeps = max(joint.n_iter_, single.n_iter_)
+        pred = single.predict(X)
+        bound = 2 * sweeps * 2 * solve_bound(cond, n + 2 * p + 3 * f)
+        bound *= linear_cond(X, single.factors_, single.bias_, single.input_mean_)
+        bound += als_stop_bound(
+            joint.n_iter_, single.n_iter_, 2, 1e-10, objective
+        ) / np.linalg.norm(pred)
+        assert_normwise(joint.predict(X)[:, j], pred, bound, f"predictions {j}")
+        theta = np.r_[single.coef_.ravel(), single.intercept_]
+        theta_j = np.r_[joint.coef_[j].ravel(), joint.intercept_[j]]
+        grow = np.linalg.norm(pred) / smin / np.linalg.norm(theta)
+        assert_normwise(theta_j, theta, bound * grow, f"coef {j}")
 
 
 def test_flat_input_with_input_shape_equals_tensor_input(rng):
@@ -110,9 +186,10 @@ def test_flat_input_with_input_shape_equals_tensor_input(rng):
     b = tme.TensorRidge(rank=2, input_shape=(4, 5), random_state=0).fit(
         X.reshape(120, -1), y
     )
-    np.testing.assert_allclose(a.coef_, b.coef_, rtol=1e-12)
-    np.testing.assert_allclose(a.predict(X), b.predict(X.reshape(120, -1)), rtol=1e-12)
-    np.testing.assert_allclose(a.predict(X), a.predict(X.reshape(120, -1)), rtol=1e-12)
+    # the same C-order array either way: the same computation, the same bits
+    np.testing.assert_array_equal(a.coef_, b.coef_)
+    np.testing.assert_array_equal(a.predict(X), b.predict(X.reshape(120, -1)))
+    np.testing.assert_array_equal(a.predict(X), a.predict(X.reshape(120, -1)))
 
 
 def test_pipeline_and_grid_search_over_rank(rng):
@@ -179,7 +256,10 @@ def test_constant_and_duplicated_inputs_do_not_crash(rng):
         warnings.simplefilter("error")
         model = tme.TensorRidge(rank=2, random_state=0).fit(X, y)
     assert np.all(np.isfinite(model.coef_))
-    np.testing.assert_allclose(model.predict(X), y.mean(), rtol=1e-12)
+    # Xc = 0 exactly: predictions are the intercept, a weighted mean of y (n terms),
+    # against np.mean (another order): within 2 gamma(n + 1) mean |y|
+    tol = 2 * gamma(len(y) + 1) * np.mean(np.abs(y))
+    np.testing.assert_allclose(model.predict(X), y.mean(), rtol=0, atol=tol)
     Xd = np.repeat(rng.normal(size=(5, 3, 4)), 8, axis=0)
     with warnings.catch_warnings():
         # 5 distinct samples for 14 parameters: ALS may creep; it must not fail.

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from _tolerance import assert_within, gamma
 from tme import _cp, tensor
 
 SHAPES = [(5,), (3, 4), (2, 3, 4), (2, 3, 2, 3)]
@@ -34,16 +35,22 @@ def test_cp_to_tensor_and_khatri_rao_match_einsum(shape):
         + LETTERS[: len(shape)]
     )
     expected = np.einsum(spec, *factors)
-    np.testing.assert_allclose(tensor.cp_to_tensor(factors), expected, rtol=1e-12)
+    # each entry: D - 1 products and R - 1 sums, in any order, on both sides:
+    # within 2 gamma(D + R) of the sum of its terms' absolute values
+    d = len(shape)
+    terms = np.einsum(spec, *map(np.abs, factors))
+    tol = 2 * gamma(d + rank) * terms
+    assert_within(tensor.cp_to_tensor(factors), expected, tol)
     # vec(a1 o ... o aD) = kron(a1, ..., aD) in C order
     kr = tensor.khatri_rao(factors)
-    np.testing.assert_allclose(kr.sum(axis=1), expected.reshape(-1), rtol=1e-12)
+    assert_within(kr.sum(axis=1), expected.reshape(-1), tol.ravel())
     weights = rng.normal(size=rank)
     spec_w = spec.replace("->", ",r->")
-    np.testing.assert_allclose(
+    terms = np.einsum(spec_w, *map(np.abs, factors), np.abs(weights))
+    assert_within(
         tensor.cp_to_tensor(factors, weights),
         np.einsum(spec_w, *factors, weights),
-        rtol=1e-12,
+        2 * gamma(d + rank + 1) * terms,
     )
 
 
@@ -56,13 +63,21 @@ def test_inner_products_and_mode_identity(shape):
     X = rng.normal(size=(7, *shape))
     W = tensor.cp_to_tensor(factors)
     brute = X.reshape(len(X), -1) @ W.reshape(-1)
-    np.testing.assert_allclose(tensor.cp_inner(factors, X), brute, rtol=1e-10)
-    assert tensor.inner(W, X[0]) == pytest.approx(brute[0], rel=1e-12)
+    # <W, X> in any order of its P * R products of D + 1 numbers: within
+    # 2 gamma(P + D + R) of sum |X| |W|abs, W|abs the CP tensor of |factors|
+    p, d = X[0].size, len(shape)
+    terms = np.abs(X).reshape(len(X), -1) @ tensor.cp_to_tensor(
+        [np.abs(f) for f in factors]
+    ).reshape(-1)
+    tol = 2 * gamma(p + d + rank) * terms
+    assert_within(tensor.cp_inner(factors, X), brute, tol)
+    # the same W both sides: two orders of one P-term dot product
+    assert tensor.inner(W, X[0]) == pytest.approx(brute[0], abs=tol[0])
     for mode in range(len(shape)):
         others = [factors[d] for d in range(len(shape)) if d != mode]
         B = tensor.khatri_rao(others) if others else np.ones((1, rank))
         via_mode = [np.sum(factors[mode] * (tensor.unfold(x, mode) @ B)) for x in X]
-        np.testing.assert_allclose(via_mode, brute, rtol=1e-10)
+        assert_within(via_mode, brute, tol)
 
 
 @pytest.mark.parametrize("shape", SHAPES)
@@ -82,11 +97,17 @@ def test_batched_block_features_match_definition(shape):
             B = tensor.khatri_rao(others) if others else np.ones((1, rank))
             for i in range(n):
                 expected = (tensor.unfold(X[i], mode) @ B).reshape(-1)
-                np.testing.assert_allclose(z[g, i], expected, rtol=1e-12, atol=1e-14)
+                # Q-term sums of (D - 1)-fold products, two orders
+                unf = np.abs(tensor.unfold(X[i], mode))
+                babs = tensor.khatri_rao([np.abs(b) for b in others]) if others else B
+                tol = 2 * gamma(X[0].size + len(shape)) * (unf @ babs).reshape(-1)
+                assert_within(z[g, i], expected, tol)
     dense = _cp.dense_weights(file_factors)
     for g in range(groups):
         W = tensor.cp_to_tensor([f[g].T for f in file_factors])
-        np.testing.assert_allclose(dense[g], W.reshape(-1), rtol=1e-12)
+        terms = tensor.cp_to_tensor([np.abs(f[g].T) for f in file_factors])
+        tol = 2 * gamma(len(shape) + rank) * terms.reshape(-1)
+        assert_within(dense[g], W.reshape(-1), tol)
 
 
 def test_rebalance_keeps_tensor_and_lowers_penalty():
@@ -96,11 +117,19 @@ def test_rebalance_keeps_tensor_and_lowers_penalty():
     ]
     before = _cp.dense_weights(factors)
     penalty = _cp.factor_norms_sq(factors).sum()
+    logs = np.abs(np.log(np.stack([np.linalg.norm(f, axis=2) for f in factors])))
     _cp.rebalance(factors)
-    np.testing.assert_allclose(_cp.dense_weights(factors), before, rtol=1e-12)
+    # Each rank-one term is scaled by prod_d target / |a_d| = 1, computed through
+    # exp(mean log |a_d|): off 1 by gamma(4 D + 4) (1 + max |log|a_d||); then both
+    # folds as in test_cp_to_tensor_and_khatri_rao_match_einsum.
+    terms = _cp.dense_weights([np.abs(f) for f in factors])
+    scale_err = gamma(4 * 3 + 4) * (1 + logs.max())
+    tol = (2 * gamma(3 + 3) + scale_err) * terms
+    assert_within(_cp.dense_weights(factors), before, tol)
     assert _cp.factor_norms_sq(factors).sum() < penalty
+    # every |a_d| * target / |a_d| is the common target, up to a norm of I_d terms
     norms = np.stack([np.linalg.norm(f, axis=2) for f in factors])
-    np.testing.assert_allclose(norms, norms[:1].repeat(3, axis=0), rtol=1e-12)
+    np.testing.assert_allclose(norms, norms[:1].repeat(3, axis=0), rtol=2 * gamma(9))
 
 
 def test_errors_name_what_was_expected():

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _tolerance import assert_within, gamma, lowpass_bound
 from tme.datasets import recordings, tmg
 from tme.datasets.recordings import load_recording, save_recording
 from tme.datasets.tmg import (
@@ -272,7 +273,12 @@ def test_lowpass_step_response_is_first_order_1hz(rate: float) -> None:
     # p = (1 - k) / (1 + k), k = tan(pi fc / fs).
     k = np.tan(np.pi * 1.0 / rate)
     g, p = k / (1 + k), (1 - k) / (1 + k)
-    np.testing.assert_allclose(y[after], 1 - (1 - g) * p**n, rtol=0, atol=1e-9)
+    # lfilter's recursion against the closed form: lowpass_bound (on the unit step;
+    # the x1000 and /1000 are two more roundings) plus the closed form's own: p**n
+    # (pow within a few ulps) and 3 more, of numbers <= 1
+    x = np.where(t >= t_step, 1.0, 0.0)
+    tol = lowpass_bound(g, -p, x, y) + gamma(2) + gamma(8)
+    np.testing.assert_allclose(y[after], 1 - (1 - g) * p**n, rtol=0, atol=tol)
     # It follows the continuous response 1 - exp(-2 pi fc t) up to the half
     # sample of the trapezoidal rule.
     continuous = 1 - np.exp(-2 * np.pi * 1.0 * (n + 0.5) / rate)
@@ -294,11 +300,15 @@ def test_lowpass_gain_at_cutoff_is_3db() -> None:
 
 def test_preprocess_centres_and_options(rec: Recording) -> None:
     x = preprocess(rec)
-    np.testing.assert_allclose(x.mean(axis=0), 0.0, atol=1e-8)
+    filtered = preprocess(rec, center=False)
+    # a mean of n centred values (filtered - its mean, both n-term sums): within
+    # gamma(2n + 2) of mean |filtered| + |its mean| <= 2 mean |filtered|, per taxel
+    tol = gamma(2 * len(x) + 2) * 2 * np.abs(filtered).mean(axis=0)
+    assert_within(x.mean(axis=0), 0.0, tol, "mean")
     raw = preprocess(rec, cutoff_hz=None, center=False)
     np.testing.assert_array_equal(raw, rec.frames)
-    filtered = preprocess(rec, center=False)
-    np.testing.assert_allclose(x, filtered - filtered.mean(axis=0), atol=1e-8)
+    # the same filter, and a mean of n terms in another order at most
+    assert_within(x, filtered - filtered.mean(axis=0), tol, "centred")
     # Smoother than the raw frames: the filter removes the sensor noise.
     assert (
         np.abs(np.diff(filtered, axis=0)).mean() < np.abs(np.diff(raw, axis=0)).mean()

@@ -335,6 +335,12 @@ mod tests {
             .collect()
     }
 
+    /// Higham's gamma_m = m u / (1 - m u): the relative error bound of m roundings.
+    fn gamma(m: usize, u: f64) -> f64 {
+        let mu = m as f64 * u;
+        mu / (1.0 - mu)
+    }
+
     #[test]
     fn block_widths_are_even_lane_multiples() {
         assert_eq!(block_width(44, 4, 48), 44);
@@ -366,8 +372,14 @@ mod tests {
                 gemv_f64(kernel, w.as_slice(), stride, cols, &x, &mut out);
                 let expected = reference(w.as_slice(), stride, cols, &x);
                 for c in 0..cols {
+                    // two orders (blocked FMA, sequential) of one p-term dot product:
+                    // each within gamma(p) of sum |x_p w_pc| (Higham eq. 3.5)
+                    let terms: f64 = (0..p)
+                        .map(|i| (x[i] * w.as_slice()[i * stride + c]).abs())
+                        .sum();
+                    let tol = 2.0 * gamma(p, f64::EPSILON / 2.0) * terms;
                     assert!(
-                        (out[c] - expected[c]).abs() < 1e-12,
+                        (out[c] - expected[c]).abs() <= tol,
                         "{kernel:?} cols {cols} c {c}"
                     );
                 }
@@ -392,8 +404,13 @@ mod tests {
                 let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
                 let expected = reference(&w64, stride, cols, &x64);
                 for c in 0..cols {
+                    // the same products summed in f32 (gamma(p) at f32's unit
+                    // roundoff, and the f32 result) and in f64
+                    let terms: f64 = (0..p).map(|i| (x64[i] * w64[i * stride + c]).abs()).sum();
+                    let u32 = f64::from(f32::EPSILON) / 2.0;
+                    let tol = (gamma(p + 1, u32) + gamma(p, f64::EPSILON / 2.0)) * terms;
                     assert!(
-                        (out[c] as f64 - expected[c]).abs() < 1e-4,
+                        (out[c] as f64 - expected[c]).abs() <= tol,
                         "{kernel:?} cols {cols} c {c}"
                     );
                 }

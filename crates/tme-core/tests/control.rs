@@ -150,14 +150,27 @@ fn filter_coefficients_are_scipys() {
     for (fc, fs, b0, a1) in SCIPY_BUTTER {
         let f = LowPass::new(3, fc, fs).unwrap();
         let [g0, g1] = f.b();
+        // scipy and the core each round fewer than 32 times from x = pi fc / fs (SciPy's
+        // printed value adds none: repr round-trips), amplified by the relative
+        // condition of b0 = K / (1 + K) and a1 = (K - 1) / (K + 1) in x, K = tan x
+        // (tan's own: 2x / sin 2x); a1 loses digits as K nears 1
+        let u = f64::EPSILON / 2.0;
+        let g32 = 2.0 * 32.0 * u / (1.0 - 32.0 * u);
+        let x = PI * fc / fs;
+        let (k, tan_cond) = (x.tan(), 2.0 * x / (2.0 * x).sin());
+        let cond_b = 1.0 + tan_cond / (1.0 + k);
+        let cond_a = 1.0 + tan_cond * 2.0 * k / (1.0 - k * k).abs();
         assert!(
-            (g0 - b0).abs() <= 2e-16 * b0.abs(),
+            (g0 - b0).abs() <= g32 * cond_b * b0.abs(),
             "{fc} {fs}: {g0} vs {b0}"
         );
         assert_eq!(g0, g1);
         let [one, h1] = f.a();
         assert_eq!(one, 1.0);
-        assert!((h1 - a1).abs() <= 2e-16, "{fc} {fs}: {h1} vs {a1}");
+        assert!(
+            (h1 - a1).abs() <= g32 * cond_a * a1.abs(),
+            "{fc} {fs}: {h1} vs {a1}"
+        );
         assert_eq!((f.cutoff_hz(), f.rate_hz(), f.n_channels()), (fc, fs, 3));
     }
 }
@@ -176,13 +189,21 @@ fn step_response_is_the_discrete_closed_form() {
         let [b0, _] = f.b();
         let p = -f.a()[1];
         let x: Vec<f64> = levels.iter().zip(&heights).map(|(l, h)| l + h).collect();
+        // Each filter step rounds within gamma(6) of |x| + |x'| + 3 |y| <= 5 (|l| + |h|)
+        // and the recursion damps errors by p a step: 1 / (1 - p) = 1 / (2 b0) of them
+        // add up; the closed form rounds p^n (2 log2 n + 1 multiplications) and 4 more
+        let u = f64::EPSILON / 2.0;
+        let gamma = |m: f64| m * u / (1.0 - m * u);
         for n in 0..5000 {
             f.step(&x, &mut y).unwrap();
             for c in 0..3 {
                 let want = levels[c] + heights[c] * (1.0 - (1.0 - b0) * p.powi(n));
                 let err = (y[c] - want).abs();
+                let size = levels[c].abs() + heights[c].abs();
+                let steps = 2.0 * f64::from(32 - (n as u32).leading_zeros()) + 5.0;
+                let tol = gamma(6.0) * 5.0 * size / (2.0 * b0) + gamma(steps) * size;
                 assert!(
-                    err <= 1e-12 * heights[c].abs().max(levels[c].abs()),
+                    err <= tol,
                     "fc {fc} fs {fs} n {n} channel {c}: {} vs {want} ({err:e})",
                     y[c]
                 );
@@ -233,8 +254,10 @@ fn step_response_is_within_the_derived_bound_of_the_continuous_one() {
         if x < 0.1 {
             assert!(worst >= 0.9 * bound, "the bound {bound} is loose: {worst}");
         }
+        // at n = 0 the filter gives b0 = K / (1 + K) (one sum, one quotient) itself
+        let b0 = k / (1.0 + k);
         assert!(
-            (worst - k / (1.0 + k)).abs() < 1e-15,
+            (worst - b0).abs() <= 2.0 * 2.0 * f64::EPSILON / 2.0 * b0,
             "the worst is at n = 0"
         );
     }
@@ -358,8 +381,12 @@ fn mapper(v: &Value) -> CommandMapper {
     CommandMapper::new(&config(v)).unwrap()
 }
 
+/// Each command checked with it is at most 64 roundings (up to 50 posture steps, the
+/// gain, threshold and clamp) of numbers no larger than 4 (gains <= 1.5 times
+/// |a - t| <= 2, a posture <= 1): within 64 u 4 / (1 - 64 u) of its exact value.
 fn close(a: f64, b: f64) -> bool {
-    (a - b).abs() <= 1e-12
+    let u = f64::EPSILON / 2.0;
+    (a - b).abs() <= 4.0 * 64.0 * u / (1.0 - 64.0 * u)
 }
 
 #[test]

@@ -2,13 +2,12 @@
 //! GEMM) against the naive evaluator on the CP factors, for random models.
 
 mod common;
+mod tolerance;
 
-use common::{assert_all_close, model_file, Rng, Spec};
+use common::{model_file, Rng, Spec};
 use proptest::prelude::*;
 use tme_core::{naive, Error, Kernel, Model, ModelKind, Parallelism, Predictor};
-
-const RTOL: f64 = 1e-12;
-const RTOL_F32: f64 = 1e-5;
+use tolerance::{assert_within, gamma, AbsModel, U32, U64};
 
 fn kernels() -> Vec<Kernel> {
     [Kernel::Portable, Kernel::Avx2Fma]
@@ -28,16 +27,25 @@ fn check_model(spec: &Spec, n: usize) {
     let mut rng = Rng::new(spec.seed ^ 0x5eed);
     let xs: Vec<f64> = rng.vec(n * p).iter().map(|v| 2.0 * v).collect();
 
+    // Every comparison below is within bounds derived from the sizes and the absolute
+    // values of the summed terms (tolerance::AbsModel), not a fixed rtol: a
+    // prediction near 0 made of large terms agrees only to what those terms allow.
+    let abs = AbsModel::new(spec);
     let mut want_y = Vec::new();
     let mut want_g = Vec::new();
+    let (mut tol_y, mut tol_g) = (Vec::new(), Vec::new());
     for x in xs.chunks_exact(p) {
         let y = naive::predict(&model, x).unwrap();
         let g = naive::gate_probabilities(&model, x).unwrap();
         assert_eq!(y.len(), len);
         assert_eq!(g.len(), k);
-        assert!((g.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // K quotients e_k / sum e, then summed: 2K + 1 roundings
+        assert!((g.iter().sum::<f64>() - 1.0).abs() <= gamma(2 * k + 1, U64));
         want_y.extend(y);
         want_g.extend(g);
+        let b = abs.bounds(&model, x, U64, 0.0);
+        tol_y.extend(b.prediction);
+        tol_g.extend(b.gate);
     }
 
     for kernel in kernels() {
@@ -48,13 +56,14 @@ fn check_model(spec: &Spec, n: usize) {
         for (i, x) in xs.chunks_exact(p).enumerate() {
             let wy = &want_y[i * len..(i + 1) * len];
             let wg = &want_g[i * k..(i + 1) * k];
+            let (ty, tg) = (&tol_y[i * len..(i + 1) * len], &tol_g[i * k..(i + 1) * k]);
             pr.predict(x, &mut y).unwrap();
-            assert_all_close(&format!("{tag} predict"), &y, wy, RTOL, 1.0);
+            assert_within(&format!("{tag} predict"), &y, wy, ty);
             pr.gate(x, &mut g).unwrap();
-            assert_all_close(&format!("{tag} gate"), &g, wg, RTOL, 1.0);
+            assert_within(&format!("{tag} gate"), &g, wg, tg);
             pr.predict_with_gate(x, &mut y2, &mut g2).unwrap();
-            assert_all_close(&format!("{tag} predict_with_gate y"), &y2, wy, RTOL, 1.0);
-            assert_all_close(&format!("{tag} predict_with_gate g"), &g2, wg, RTOL, 1.0);
+            assert_within(&format!("{tag} predict_with_gate y"), &y2, wy, ty);
+            assert_within(&format!("{tag} predict_with_gate g"), &g2, wg, tg);
 
             let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
             let x_rounded: Vec<f64> = x32.iter().map(|&v| v as f64).collect();
@@ -62,18 +71,19 @@ fn check_model(spec: &Spec, n: usize) {
             let mut y32 = vec![0.0f32; len];
             pr.predict_f32(&x32, &mut y32).unwrap();
             let y32: Vec<f64> = y32.iter().map(|&v| v as f64).collect();
-            assert_all_close(&format!("{tag} predict_f32"), &y32, &want32, RTOL_F32, 1.0);
+            // f32 weights, folded biases and sums; the result stored in f32
+            let t32 = abs.bounds(&model, &x_rounded, U32, U32).prediction;
+            assert_within(&format!("{tag} predict_f32"), &y32, &want32, &t32);
 
             let d = model.n_outputs();
             let mut cov = vec![0.0; d * d];
             if model.has_predictive_covariance() {
                 let want = naive::predict_covariance(&model, x).unwrap();
-                // The literal formula cancels terms of size |mu|^2.
-                let mu = naive::expert_means(&model, x).unwrap();
-                let scale = mu.iter().flatten().fold(1.0f64, |m, v| m.max(v * v));
+                // The literal formula cancels terms of size |mu|^2: in the bound.
+                let tc = abs.bounds(&model, x, U64, 0.0).covariance;
                 pr.predict_covariance(x, &mut y, &mut cov).unwrap();
-                assert_all_close(&format!("{tag} covariance"), &cov, &want, RTOL, scale);
-                assert_all_close(&format!("{tag} covariance y"), &y, wy, RTOL, 1.0);
+                assert_within(&format!("{tag} covariance"), &cov, &want, &tc);
+                assert_within(&format!("{tag} covariance y"), &y, wy, ty);
                 for a in 0..d {
                     assert!(cov[a * d + a] > 0.0, "{tag}: variance must be positive");
                     for b in 0..d {
@@ -92,22 +102,22 @@ fn check_model(spec: &Spec, n: usize) {
     model
         .predict_batch(&xs, &mut ys, Parallelism::Sequential)
         .unwrap();
-    assert_all_close("predict_batch", &ys, &want_y, RTOL, 1.0);
+    assert_within("predict_batch", &ys, &want_y, &tol_y);
     let mut ys_par = vec![0.0; n * len];
     model
         .predict_batch(&xs, &mut ys_par, Parallelism::Threads(2))
         .unwrap();
-    assert_all_close("predict_batch threads", &ys_par, &want_y, RTOL, 1.0);
+    assert_within("predict_batch threads", &ys_par, &want_y, &tol_y);
     let mut gs = vec![0.0; n * k];
     model
         .gate_batch(&xs, &mut gs, Parallelism::Sequential)
         .unwrap();
-    assert_all_close("gate_batch", &gs, &want_g, RTOL, 1.0);
+    assert_within("gate_batch", &gs, &want_g, &tol_g);
     let mut probs = vec![0.0; n * k];
     let proba = model.predict_proba_batch(&xs, &mut probs, Parallelism::Sequential);
     if model.kind() == ModelKind::Tlr {
         proba.unwrap();
-        assert_all_close("predict_proba_batch", &probs, &want_g, RTOL, 1.0);
+        assert_within("predict_proba_batch", &probs, &want_g, &tol_g);
     } else {
         assert!(matches!(proba, Err(Error::Unsupported { .. })));
     }
@@ -197,11 +207,13 @@ fn batches_span_several_chunks() {
     model
         .predict_batch(&xs, &mut ys, Parallelism::Sequential)
         .unwrap();
-    let mut pr = Predictor::new(model);
+    let abs = AbsModel::new(&spec);
+    let mut pr = Predictor::new(model.clone());
     let mut y = [0.0; 2];
     for (i, x) in xs.chunks_exact(p).enumerate() {
+        let tol = abs.bounds(&model, x, U64, 0.0).prediction;
         pr.predict(x, &mut y).unwrap();
-        assert_all_close(&format!("row {i}"), &ys[i * 2..i * 2 + 2], &y, RTOL, 1.0);
+        assert_within(&format!("row {i}"), &ys[i * 2..i * 2 + 2], &y, &tol);
     }
 }
 
