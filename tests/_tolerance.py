@@ -16,7 +16,7 @@ error of :func:`solve_bound` (Theorem 7.2).
 from __future__ import annotations
 
 import numpy as np
-from tme import _base, _cp
+from tme import _cp, validation
 
 EPS = float(np.finfo(np.float64).eps)
 #: Unit roundoff of float64 (round to nearest).
@@ -177,7 +177,7 @@ def forward_bounds(model, X, x_err: float = 0.0) -> dict[str, np.ndarray]:
 def unfold(X, shape):
     """Centred mode-d unfoldings of samples X (n, *shape), as the fits build them."""
     flat = np.asarray(X, dtype=np.float64).reshape(len(X), -1)
-    return _base.unfoldings(flat - flat.mean(axis=0), shape)
+    return validation.unfoldings(flat - flat.mean(axis=0), shape)
 
 
 def _log_gate(model, X) -> np.ndarray:

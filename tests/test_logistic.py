@@ -11,7 +11,7 @@ from _tolerance import (
 )
 from scipy.special import softmax
 from sklearn.linear_model import LogisticRegression
-from tme import _base, _cp
+from tme import _cp, validation
 from tme.logistic import softmax_objective
 
 
@@ -24,7 +24,7 @@ def random_model(rng, shape, k, rank):
 def test_analytic_gradient_matches_finite_differences(rng, shape):
     n, k, rank, alpha = 30, 3, 2, 0.7
     X = rng.normal(size=(n, *shape))
-    unfolded = _base.unfoldings(X.reshape(n, -1), shape)
+    unfolded = validation.unfoldings(X.reshape(n, -1), shape)
     targets = rng.dirichlet(np.ones(k), size=n)  # soft targets
     weights = rng.uniform(0.1, 2.0, size=n)
     factors, bias = random_model(rng, shape, k, rank)

@@ -21,7 +21,7 @@ from sklearn.exceptions import ConvergenceWarning, NotFittedError
 from sklearn.model_selection import GridSearchCV
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
-from tme import _base, _cp
+from tme import _cp, validation
 from tme.ridge import fit_ridge_factors
 
 
@@ -53,7 +53,7 @@ def test_als_objective_never_increases(rng):
     X, Y, _ = make_problem(rng, n=150, shape=(5, 4, 3), rank=3, outputs=2, noise=0.5)
     n, alpha = len(X), 0.3
     Xc = X.reshape(n, -1) - X.reshape(n, -1).mean(axis=0)
-    unfolded = _base.unfoldings(Xc, (5, 4, 3))
+    unfolded = validation.unfoldings(Xc, (5, 4, 3))
     w = rng.uniform(0.5, 2.0, size=n)
     targets = Y.T.copy()
     factors = _cp.init_factors(rng.normal(size=(2, 5, 4, 3)), 2, rng)

@@ -17,7 +17,7 @@ from sklearn.base import ClassifierMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.multiclass import check_classification_targets
 
-from . import _base, _cp
+from . import _cp, validation
 from .io import ModelFileMixin
 
 __all__ = ["TensorLogisticRegression"]
@@ -189,7 +189,9 @@ def start_factors(
     return factors, np.log(np.clip(prior, 1e-12, None))
 
 
-class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPModel):
+class TensorLogisticRegression(
+    ModelFileMixin, ClassifierMixin, validation.SingleCPModel
+):
     """Multiclass tensor logistic regression (softmax with a CP tensor per class).
 
     ``p(k | X) = softmax_k(b_k + <V_k, X>)`` with ``V_k`` of CP rank R, fitted by
@@ -256,7 +258,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
 
     _model_kind = "tlr"
 
-    @_base.single_blas_thread
+    @validation.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
     ) -> TensorLogisticRegression:
@@ -277,7 +279,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         y_shape = np.asarray(y).shape if y is not None else ()
         soft = len(y_shape) == 2 and y_shape[1] >= 2
         if soft:
-            X2, y2 = _base.validate_X(
+            X2, y2 = validation.validate_X(
                 self, X, fit=True, y=y, multi_output=True, y_numeric=True
             )
             targets = np.asarray(y2, dtype=np.float64)
@@ -290,13 +292,13 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
                 )
             self.classes_ = np.arange(targets.shape[1])
         else:
-            X2, y2 = _base.validate_X(self, X, fit=True, y=y)
+            X2, y2 = validation.validate_X(self, X, fit=True, y=y)
             check_classification_targets(y2)
             self.classes_, labels = np.unique(y2, return_inverse=True)
             targets = np.eye(len(self.classes_))[labels]
         shape = self.input_shape_
         if len(self.classes_) >= 2:  # fewer is refused below, in the user's terms
-            _base.check_file_caps(
+            validation.check_file_caps(
                 "TensorLogisticRegression",
                 "tlr",
                 shape,
@@ -309,9 +311,9 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         # Inputs whose squares leave float64 are fitted divided by a power of two
         # (exact), with the penalty that makes the two problems the same; the class
         # weights are 2**-ex times the fitted ones, the logits the same.
-        ex = _base.scale_exponent(X2)
+        ex = validation.scale_exponent(X2)
         X2 = np.ldexp(X2, -ex)
-        alpha_fit = _base.rescaled_penalty(alpha, -ex, len(shape), 0)
+        alpha_fit = validation.rescaled_penalty(alpha, -ex, len(shape), 0)
         sw, mean, Xc, rng = self._centred(X2, sample_weight)
         present = np.flatnonzero(sw @ targets > 0)
         if len(self.classes_) < 2 or present.size < 2:
@@ -321,7 +323,7 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
                 f"{'' if present.size == 1 else 'es'}"
             )
         factors, bias = start_factors(Xc, targets, sw, shape, rank, rng)
-        unfolded = _base.unfoldings(Xc, shape)
+        unfolded = validation.unfoldings(Xc, shape)
         if len(shape) > 1:
             factors, bias, *_ = fit_softmax_factors(
                 unfolded, targets, sw, factors, bias, alpha_fit, _WARM_SWEEPS, tol, 50
@@ -360,10 +362,10 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
 
     def _logits(self, X: ArrayLike, method: str) -> NDArray[np.float64]:
         """Class logits (n, n_classes), checked finite: every method needs them."""
-        X2, _ = _base.validate_X(self, X, fit=False)
-        with _base.overflow_checked():
+        X2, _ = validation.validate_X(self, X, fit=False)
+        with validation.overflow_checked():
             logits = (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
-        return _base.check_finite_result(method, logits)
+        return validation.check_finite_result(method, logits)
 
     def decision_function(self, X: ArrayLike) -> NDArray[np.float64]:
         """Class logits (n, n_classes); for two classes the logit difference (n,).
@@ -375,9 +377,9 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         logits = self._logits(X, "decision_function")
         if logits.shape[1] != 2:
             return logits
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             diff = logits[:, 1] - logits[:, 0]
-        return _base.check_finite_result("decision_function", diff)
+        return validation.check_finite_result("decision_function", diff)
 
     def predict_proba(self, X: ArrayLike) -> NDArray[np.float64]:
         """Class probabilities, shape (n_samples, n_classes).
@@ -398,9 +400,9 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, _base.SingleCPMo
         X : array_like of shape (n_samples, *input_shape_) or (n_samples, P)
         """
         logits = self._logits(X, "predict_log_proba")
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             log_proba = logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
-        return _base.check_finite_result("predict_log_proba", log_proba)
+        return validation.check_finite_result("predict_log_proba", log_proba)
 
     def predict(self, X: ArrayLike) -> NDArray:
         """Most probable class of each sample, shape (n_samples,).

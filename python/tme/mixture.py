@@ -18,7 +18,7 @@ from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_array, check_random_state
 
-from . import _base, _cp
+from . import _cp, validation
 from .exceptions import CollapsedExpertWarning
 from .io import ModelFileMixin
 from .logistic import fit_softmax_factors, start_factors
@@ -169,7 +169,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     # ------------------------------------------------------------------ fitting
 
-    @_base.single_blas_thread
+    @validation.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, init_labels: ArrayLike | None = None
     ) -> TensorMixtureOfExperts:
@@ -187,20 +187,22 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         -------
         self : TensorMixtureOfExperts
         """
-        k = _base.check_int("n_experts", self.n_experts, 1)
-        gate_rank = _base.check_rank("gate_rank", self.gate_rank)[0]
-        ranks = _base.check_rank("expert_rank", self.expert_rank, k)
-        gate_alpha = _base.check_float("gate_alpha", self.gate_alpha, 0.0, strict=False)
-        expert_alpha = _base.check_float(
+        k = validation.check_int("n_experts", self.n_experts, 1)
+        gate_rank = validation.check_rank("gate_rank", self.gate_rank)[0]
+        ranks = validation.check_rank("expert_rank", self.expert_rank, k)
+        gate_alpha = validation.check_float(
+            "gate_alpha", self.gate_alpha, 0.0, strict=False
+        )
+        expert_alpha = validation.check_float(
             "expert_alpha", self.expert_alpha, 0.0, strict=False
         )
-        max_iter = _base.check_int("max_iter", self.max_iter, 1)
-        tol = _base.check_float("tol", self.tol, 0.0, strict=False)
-        n_init = _base.check_int("n_init", self.n_init, 1)
-        reg = _base.check_float("reg_covar", self.reg_covar, 0.0, strict=True)
+        max_iter = validation.check_int("max_iter", self.max_iter, 1)
+        tol = validation.check_float("tol", self.tol, 0.0, strict=False)
+        n_init = validation.check_int("n_init", self.n_init, 1)
+        reg = validation.check_float("reg_covar", self.reg_covar, 0.0, strict=True)
         if self.init not in _INITS:
             raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
-        X2, y = _base.validate_X(
+        X2, y = validation.validate_X(
             self, X, fit=True, y=y, multi_output=True, y_numeric=True
         )
         Y = np.asarray(y, dtype=np.float64)
@@ -234,7 +236,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             init = "kmeans"
 
         shape = tuple(self.input_shape_)
-        _base.check_file_caps(
+        validation.check_file_caps(
             "TensorMixtureOfExperts",
             "tme",
             shape,
@@ -248,19 +250,19 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         # (exact), with the penalties that make the two problems the same: the gate
         # weights are 2**-ex times the fitted ones, the expert weights 2**(ey - ex),
         # the means 2**ey and the covariances 2**(2 ey) times.
-        ex, ey = _base.scale_exponent(X2), _base.scale_exponent(Y)
+        ex, ey = validation.scale_exponent(X2), validation.scale_exponent(Y)
         X2, Y = np.ldexp(X2, -ex), np.ldexp(Y, -ey)
         mean = X2.mean(axis=0)
         Xc = X2 - mean
         problem = _Problem(
             Xc=Xc,
-            unfolded=_base.unfoldings(Xc, shape),
+            unfolded=validation.unfoldings(Xc, shape),
             Y=Y,
             shape=shape,
             gate_rank=gate_rank,
             ranks=ranks,
-            gate_alpha=_base.rescaled_penalty(gate_alpha, -ex, len(shape), 0),
-            expert_alpha=_base.rescaled_penalty(
+            gate_alpha=validation.rescaled_penalty(gate_alpha, -ex, len(shape), 0),
+            expert_alpha=validation.rescaled_penalty(
                 expert_alpha, ey - ex, len(shape), 2 * ey
             ),
             eps=reg * n * _output_scale(Y),
@@ -284,7 +286,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self.log_likelihood_ = np.asarray(best.history)
         self.converged_ = best.converged
         self.init_used_ = best.init_used
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             self._set_fitted(
                 _cp.scaled_factors(best.gate_factors, -ex),
                 best.gate_bias,
@@ -295,11 +297,11 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 len(best.history) - 1,
             )
         top_y = np.ldexp(np.abs(Y).max(), ey)
-        _base.check_finite_parameters(
+        validation.check_finite_parameters(
             "TensorMixtureOfExperts",
             f"y holds values of magnitude up to {top_y:.3g} and the covariances_ "
             "their squares, which overflow float64 above "
-            f"sqrt({np.finfo(np.float64).max:.3g}) = {_base.SQRT_MAX_FLOAT:.3g}; "
+            f"sqrt({np.finfo(np.float64).max:.3g}) = {validation.SQRT_MAX_FLOAT:.3g}; "
             "the weights are of magnitude y / X, with X of magnitude up to "
             f"{np.ldexp(np.abs(X2).max(), ex):.3g}",
             covariances_=self.covariances_,
@@ -349,8 +351,8 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     # --------------------------------------------------------------- prediction
 
     def _centred(self, X: ArrayLike) -> NDArray[np.float64]:
-        X2, _ = _base.validate_X(self, X, fit=False)
-        with _base.overflow_checked():
+        X2, _ = validation.validate_X(self, X, fit=False)
+        with validation.overflow_checked():
             return X2 - self.input_mean_.reshape(-1)
 
     def _gate(self, xc: NDArray, method: str, log: bool = False) -> NDArray:
@@ -360,16 +362,16 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         softmax and log_softmax (which subtract the largest logit) give valid
         probabilities.
         """
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             logits = xc @ self._gate_weights.T + self.gate_bias_
-        _base.check_finite_result(method, logits)
+        validation.check_finite_result(method, logits)
         return log_softmax(logits, axis=1) if log else softmax(logits, axis=1)
 
     def _experts(self, xc: NDArray, method: str) -> NDArray:
         """Expert means (n, n_experts, n_outputs) of centred samples, checked finite."""
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             mu = np.einsum("np,kjp->nkj", xc, self._expert_weights) + self.expert_bias_
-        return _base.check_finite_result(method, mu)
+        return validation.check_finite_result(method, mu)
 
     def _mean(
         self, X: ArrayLike, method: str
@@ -377,9 +379,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         """Gate, expert means and mixture mean (n, n_outputs), checked finite."""
         xc = self._centred(X)
         gate, mu = self._gate(xc, method), self._experts(xc, method)
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             y = np.einsum("nk,nkj->nj", gate, mu)
-        return gate, mu, _base.check_finite_result(method, y)
+        return gate, mu, validation.check_finite_result(method, y)
 
     def gate_probabilities(self, X: ArrayLike) -> NDArray[np.float64]:
         """Gate probabilities g_k(X), shape (n_samples, n_experts).
@@ -429,12 +431,12 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         ndarray of shape (n_samples, n_outputs, n_outputs)
         """
         gate, mu, y = self._mean(X, "predict_covariance")
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             d = mu - y[:, None, :]
             cov = np.einsum("nk,kij->nij", gate, self.covariances_) + np.einsum(
                 "nk,nki,nkj->nij", gate, d, d
             )
-        return _base.check_finite_result("predict_covariance", cov)
+        return validation.check_finite_result("predict_covariance", cov)
 
     def log_likelihood(self, X: ArrayLike, y: ArrayLike) -> float:
         """Log-likelihood ``sum_n log p(y_n | X_n)`` (no penalty); 0 for 0 samples.
@@ -457,15 +459,17 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 + (f" or ({n},)" if j == 1 else "")
                 + f" for {n} samples and {j} outputs; found {Y.shape}"
             )
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             log_comp = _log_gaussians(
                 Y.reshape(n, j), mu.transpose(1, 0, 2), self.covariances_
             )
             per_sample = logsumexp(log_gate + log_comp, axis=1)
-        _base.check_finite_result("log_likelihood", per_sample, "`X` and `y`")
-        with _base.overflow_checked():
+        validation.check_finite_result("log_likelihood", per_sample, "`X` and `y`")
+        with validation.overflow_checked():
             total = np.sum(per_sample)
-        return float(_base.check_finite_result("log_likelihood", total, "`X` and `y`"))
+        return float(
+            validation.check_finite_result("log_likelihood", total, "`X` and `y`")
+        )
 
     def n_parameters(self) -> int:
         """Free parameters counted by :meth:`bic`.
@@ -493,7 +497,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         """
         log_likelihood = self.log_likelihood(X, y)  # validates X and y
         n = np.shape(y)[0]
-        _base.check_has_samples("bic", np.shape(X))  # log N is -inf for N = 0
+        validation.check_has_samples("bic", np.shape(X))  # log N is -inf for N = 0
         return -2.0 * log_likelihood + self.n_parameters() * np.log(n)
 
 

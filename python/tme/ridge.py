@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 
-from . import _base, _cp
+from . import _cp, validation
 from .io import ModelFileMixin
 
 __all__ = ["TensorRidge"]
@@ -81,7 +81,7 @@ def fit_ridge_factors(
     return factors, bias, max_sweeps, False
 
 
-class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
+class TensorRidge(ModelFileMixin, RegressorMixin, validation.SingleCPModel):
     """Tensor ridge regression with CP (rank-R) weight tensors.
 
     For each output j, ``y_j = b_j + <W_j, X> + noise`` with
@@ -146,7 +146,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         tags.target_tags.multi_output = True
         return tags
 
-    @_base.single_blas_thread
+    @validation.single_blas_thread
     def fit(
         self, X: ArrayLike, y: ArrayLike, sample_weight: ArrayLike | None = None
     ) -> TensorRidge:
@@ -164,25 +164,25 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         self : TensorRidge
         """
         rank, alpha, max_iter, tol = self._checked_params(strict_tol=False)
-        X2, y = _base.validate_X(
+        X2, y = validation.validate_X(
             self, X, fit=True, y=y, multi_output=True, y_numeric=True
         )
         y2 = np.asarray(y, dtype=np.float64)
         self._y_ndim = y2.ndim
         shape = self.input_shape_
         n_out = 1 if y2.ndim == 1 else int(np.prod(y2.shape[1:]))
-        _base.check_file_caps(
+        validation.check_file_caps(
             "TensorRidge", "trr", shape, 1, n_out, None, [rank], f"rank={rank}"
         )
         # Data whose squares leave float64 are fitted divided by powers of two (exact),
         # with the penalty that makes the two problems the same; the weights are
         # 2**(ey - ex) times the fitted ones.
-        ex, ey = _base.scale_exponent(X2), _base.scale_exponent(y2)
+        ex, ey = validation.scale_exponent(X2), validation.scale_exponent(y2)
         X2 = np.ldexp(X2, -ex)
         targets = np.ldexp(y2.reshape(y2.shape[0], -1), -ey).T.copy()  # (J, n)
-        alpha_fit = _base.rescaled_penalty(alpha, ey - ex, len(shape), 2 * ey)
+        alpha_fit = validation.rescaled_penalty(alpha, ey - ex, len(shape), 2 * ey)
         sw, mean, Xc, rng = self._centred(X2, sample_weight)
-        unfolded = _base.unfoldings(Xc, shape)
+        unfolded = validation.unfoldings(Xc, shape)
         factors = _cp.cross_moment_start(Xc, targets, sw, shape, rank, rng)
         moments = None
         if _cp.use_moments(shape, rank, len(targets)):
@@ -190,14 +190,14 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         factors, bias, n_iter, converged = fit_ridge_factors(
             unfolded, targets, sw, factors, alpha_fit, max_iter, tol, moments
         )
-        with _base.overflow_checked():
+        with validation.overflow_checked():
             self._set_fitted(
                 _cp.scaled_factors(factors, ey - ex),
                 np.ldexp(bias, ey),
                 np.ldexp(mean, ex).reshape(shape),
                 n_iter,
             )
-        _base.check_finite_parameters(
+        validation.check_finite_parameters(
             "TensorRidge",
             f"y of magnitude up to {np.ldexp(np.abs(targets).max(), ey):.3g} "
             f"and X of magnitude up to {np.ldexp(np.abs(X2).max(), ex):.3g} give "
@@ -243,8 +243,8 @@ class TensorRidge(ModelFileMixin, RegressorMixin, _base.SingleCPModel):
         -------
         ndarray of shape (n_samples,) or (n_samples, n_outputs)
         """
-        X2, _ = _base.validate_X(self, X, fit=False)
-        with _base.overflow_checked():
+        X2, _ = validation.validate_X(self, X, fit=False)
+        with validation.overflow_checked():
             y = (X2 - self.input_mean_.reshape(-1)) @ self._weights.T + self.bias_
-        _base.check_finite_result("predict", y)
+        validation.check_finite_result("predict", y)
         return y[:, 0] if self._y_ndim == 1 else y
