@@ -16,7 +16,7 @@ error of :func:`solve_bound` (Theorem 7.2).
 from __future__ import annotations
 
 import numpy as np
-from tme import _cp, validation
+from tme import algebra, blocks
 
 EPS = float(np.finfo(np.float64).eps)
 #: Unit roundoff of float64 (round to nearest).
@@ -45,13 +45,13 @@ def solve_bound(cond: float, m: int) -> float:
 def ridge_cond(unfolded: list, factors: list, weights, alpha: float) -> float:
     """Largest 2-norm condition number of the ridge blocks of an ALS sweep at
     ``factors``: the weighted, centred normal matrices ``Z^T W Z + alpha I`` that
-    :func:`tme._cp.ridge_block` solves, for every group (G) and mode.
+    :func:`tme.blocks.ridge_block` solves, for every group (G) and mode.
 
     ``weights`` is (n,) or (G, n); ``factors`` one (G, R, I_d) array per mode.
     """
     worst = 1.0
     for d in range(len(factors)):
-        z = _cp.block_features(unfolded[d], factors, d)  # (G, n, F)
+        z = blocks.block_features(unfolded[d], factors, d)  # (G, n, F)
         w = np.broadcast_to(weights, z.shape[:2])
         omega = w / w.sum(axis=1, keepdims=True)
         zc = z - np.einsum("gn,gnf->gf", omega, z)[:, None, :]
@@ -79,7 +79,7 @@ def abs_dense(factors: list) -> np.ndarray:
     """``sum_r prod_d |a_r^(d)|`` folded like the dense weights (G, P): the sum of
     the absolute values of the terms of every dense weight, which bounds its
     folding error and, with |x|, that of every inner product taken with it."""
-    return _cp.dense_weights([np.abs(f) for f in factors])
+    return algebra.dense_weights([np.abs(f) for f in factors])
 
 
 def _linear_error(factors: list, bias, x, mean, x_err: float = 0.0) -> np.ndarray:
@@ -130,14 +130,14 @@ def forward_bounds(model, X, x_err: float = 0.0) -> dict[str, np.ndarray]:
     k = m.n_experts
     if m.kind in ("tme", "tlr"):
         gf, gb = m.factors("gate"), m.tensors["gate.bias"]
-        logits = xc @ _cp.dense_weights(gf).T + gb
+        logits = xc @ algebra.dense_weights(gf).T + gb
         g, g_err = _softmax_error(logits, _linear_error(gf, gb, x, mean, x_err), k)
         out["gate"] = g_err
     if m.kind in ("tme", "trr"):
         mus, mu_err = [], []
         for e in range(k):
             ef, eb = m.factors(f"expert.{e}"), m.tensors[f"expert.{e}.bias"]
-            mus.append(xc @ _cp.dense_weights(ef).T + eb)
+            mus.append(xc @ algebra.dense_weights(ef).T + eb)
             mu_err.append(_linear_error(ef, eb, x, mean, x_err))
         mu, mu_e = np.stack(mus, axis=1), np.stack(mu_err, axis=1)  # (n, K, J)
         out["experts"] = mu_e
@@ -177,7 +177,7 @@ def forward_bounds(model, X, x_err: float = 0.0) -> dict[str, np.ndarray]:
 def unfold(X, shape):
     """Centred mode-d unfoldings of samples X (n, *shape), as the fits build them."""
     flat = np.asarray(X, dtype=np.float64).reshape(len(X), -1)
-    return validation.unfoldings(flat - flat.mean(axis=0), shape)
+    return algebra.unfoldings(flat - flat.mean(axis=0), shape)
 
 
 def _log_gate(model, X) -> np.ndarray:
@@ -189,7 +189,7 @@ def _log_gate(model, X) -> np.ndarray:
     x = np.asarray(X, dtype=np.float64).reshape(len(X), -1)
     xc = x - m.input_mean.reshape(-1)
     gf, gb = m.factors("gate"), m.tensors["gate.bias"]
-    return log_softmax(xc @ _cp.dense_weights(gf).T + gb, axis=1)
+    return log_softmax(xc @ algebra.dense_weights(gf).T + gb, axis=1)
 
 
 def responsibilities(model, X, Y) -> np.ndarray:
@@ -226,7 +226,7 @@ def linear_cond(X, factors: list, bias, mean=None) -> float:
     flat = np.asarray(X, dtype=np.float64).reshape(len(X), -1)
     xc = flat - (flat.mean(axis=0) if mean is None else np.ravel(mean))
     terms = np.abs(xc) @ abs_dense(factors).T + np.abs(bias)
-    pred = xc @ _cp.dense_weights(factors).T + bias
+    pred = xc @ algebra.dense_weights(factors).T + bias
     return float(np.linalg.norm(terms) / np.linalg.norm(pred))
 
 
@@ -250,7 +250,7 @@ def ridge_objective(model, X, Y, sample_weight=None) -> float:
         n, -1
     )
     s = np.ones(n) if sample_weight is None else np.asarray(sample_weight)
-    penalty = model.alpha * float(np.sum(_cp.factor_norms_sq(model.factors_)))
+    penalty = model.alpha * float(np.sum(algebra.factor_norms_sq(model.factors_)))
     return float(np.sum(s[:, None] * resid**2)) + penalty
 
 
@@ -276,12 +276,12 @@ def softmax_loss_error(X, factors: list, bias, targets, weights, alpha: float):
     x = np.asarray(X, dtype=np.float64).reshape(len(X), -1)
     k, r = factors[0].shape[:2]
     d, p, n = len(factors), x.shape[1], len(x)
-    logits = x @ _cp.dense_weights(factors).T + bias
+    logits = x @ algebra.dense_weights(factors).T + bias
     da = gamma(p + d + r + 2) * (np.abs(x) @ abs_dense(factors).T + np.abs(bias))
     shifted = logits - logits.max(axis=1, keepdims=True)
     logp = shifted - np.log(np.exp(shifted).sum(axis=1, keepdims=True))
     terms = np.abs(targets) * (np.abs(logp) + np.abs(shifted))
-    penalty = alpha * float(np.sum(_cp.factor_norms_sq(factors)))
+    penalty = alpha * float(np.sum(algebra.factor_norms_sq(factors)))
     return float(
         np.sum(weights * (2 * da.max(axis=1) + gamma(k + n + 3) * terms.sum(axis=1)))
         + gamma(d * k * r * max(f.shape[2] for f in factors)) * penalty

@@ -22,7 +22,8 @@ import tme
 from _tolerance import fold_bounds, forward_bounds
 from safetensors.numpy import save as st_save
 from sklearn.base import clone
-from tme.io import read_model, reference_forward, reference_predict
+from tme.io import read_model
+from tme.reference import reference_forward, reference_predict
 
 SHAPES = {1: (6,), 2: (3, 4), 3: (2, 3, 2)}
 N_SAMPLES = 100
@@ -479,7 +480,7 @@ def test_missing_input_mean_means_zero_centering():
     mine = own_forward(tensors, meta, X)
     tol = forward_bounds(data, X)["prediction"]
     assert_close(reference_predict(data, X), mine["prediction"], tol)
-    loaded_pred = tme.io.from_model_file(m).predict(X)
+    loaded_pred = tme.loading.from_model_file(m).predict(X)
     assert_close(loaded_pred, mine["prediction"], tol)
 
 
@@ -1061,7 +1062,7 @@ def test_failed_write_keeps_old_file_and_removes_temp(tmp_path, monkeypatch, fai
     def broken(*args, **kwargs):
         raise OSError(f"{failing} failed")
 
-    monkeypatch.setattr(tme.io.os, failing, broken)
+    monkeypatch.setattr(tme.files.os, failing, broken)
     with pytest.raises(OSError, match=f"{failing} failed"):
         new.save(path)
     monkeypatch.undo()

@@ -11,7 +11,7 @@ from _tolerance import (
 )
 from scipy.special import softmax
 from sklearn.linear_model import LogisticRegression
-from tme import _cp, validation
+from tme import algebra, blocks
 from tme.logistic import softmax_objective
 
 
@@ -24,7 +24,7 @@ def random_model(rng, shape, k, rank):
 def test_analytic_gradient_matches_finite_differences(rng, shape):
     n, k, rank, alpha = 30, 3, 2, 0.7
     X = rng.normal(size=(n, *shape))
-    unfolded = validation.unfoldings(X.reshape(n, -1), shape)
+    unfolded = algebra.unfoldings(X.reshape(n, -1), shape)
     targets = rng.dirichlet(np.ones(k), size=n)  # soft targets
     weights = rng.uniform(0.1, 2.0, size=n)
     factors, bias = random_model(rng, shape, k, rank)
@@ -49,7 +49,7 @@ def test_analytic_gradient_matches_finite_differences(rng, shape):
                 softmax_objective(plus, bias, unfolded, targets, weights, alpha)[0]
                 - softmax_objective(minus, bias, unfolded, targets, weights, alpha)[0]
             ) / (2 * h)
-        v = np.abs(_cp.block_features(unfolded[d], factors, d))  # (K, n, I_d R)
+        v = np.abs(blocks.block_features(unfolded[d], factors, d))  # (K, n, I_d R)
         v = v.reshape(k, n, -1, rank).transpose(0, 3, 2, 1)  # (K, R, I_d, n)
         tol = central_difference_bound(
             v**3 @ weights, v @ weights, err, h, factors[d], grads[d], m, a_max

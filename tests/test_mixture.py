@@ -257,7 +257,7 @@ def test_moment_and_direct_paths_agree(rng, monkeypatch, shape):
     # the same number of start sweeps on both paths (the direct path saves them)
     monkeypatch.setattr(tme.mixture, "_START_SWEEPS_DIRECT", 50)
     for flag in (True, False):
-        monkeypatch.setattr(tme._cp, "use_moments", lambda *a, flag=flag: flag)
+        monkeypatch.setattr(tme.blocks, "use_moments", lambda *a, flag=flag: flag)
         kw = dict(n_experts=2, expert_rank=2, gate_rank=1, tol=0.0, random_state=0)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)

@@ -170,6 +170,11 @@ def test_covariance_verdict_does_not_depend_on_scale(tmp_path):
         assert len(found) == 1, (base.tolist(), found)
 
 
+def rebuild(data: bytes):
+    """What tme.load does, from bytes: read with the one reader, then rebuild."""
+    return tme.loading.from_model_file(tme.read_model(data))
+
+
 def bytes_verdict(read, data: bytes) -> str:
     try:
         read(data)
@@ -184,7 +189,9 @@ def test_bytes_versions_agree_on_a_sample_of_the_sweep(tmp_path):
         cov = near_singular(rng, 2 + i % 2) * 10.0 ** rng.integers(-300, 300)
         data = covariance_file(cov)
         by_bytes = (
-            bytes_verdict(lambda d: tme.io.from_model_file(tme.read_model(d)), data),
+            bytes_verdict(
+                lambda d: tme.loading.from_model_file(tme.read_model(d)), data
+            ),
             bytes_verdict(tme.Predictor.from_bytes, data),
         )
         assert by_bytes == verdict_pair(data, tmp_path / f"m{i}.tme")

@@ -21,7 +21,7 @@ from sklearn.exceptions import ConvergenceWarning, NotFittedError
 from sklearn.model_selection import GridSearchCV
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
-from tme import _cp, validation
+from tme import algebra, blocks
 from tme.ridge import fit_ridge_factors
 
 
@@ -53,19 +53,19 @@ def test_als_objective_never_increases(rng):
     X, Y, _ = make_problem(rng, n=150, shape=(5, 4, 3), rank=3, outputs=2, noise=0.5)
     n, alpha = len(X), 0.3
     Xc = X.reshape(n, -1) - X.reshape(n, -1).mean(axis=0)
-    unfolded = validation.unfoldings(Xc, (5, 4, 3))
+    unfolded = algebra.unfoldings(Xc, (5, 4, 3))
     w = rng.uniform(0.5, 2.0, size=n)
     targets = Y.T.copy()
-    factors = _cp.init_factors(rng.normal(size=(2, 5, 4, 3)), 2, rng)
+    factors = blocks.init_factors(rng.normal(size=(2, 5, 4, 3)), 2, rng)
     values, errs = [], []
     for _ in range(25):
         factors, bias, _, _ = fit_ridge_factors(
             unfolded, targets, w, factors, alpha, 1, 0.0
         )
-        fitted = _cp.dense_weights(factors) @ Xc.T + bias[:, None]
+        fitted = algebra.dense_weights(factors) @ Xc.T + bias[:, None]
         values.append(
             np.sum(w * (targets - fitted) ** 2)
-            + alpha * _cp.factor_norms_sq(factors).sum()
+            + alpha * algebra.factor_norms_sq(factors).sum()
         )
         # rounding of this evaluation: fitted values off by e (P products of
         # D + 1 numbers, R terms, the bias), so r^2 by 2 |r| e; then 2n + 3 sums
@@ -74,7 +74,9 @@ def test_als_objective_never_increases(rng):
         e = gamma(Xc.shape[1] + 3 + 2 + 1) * terms
         r = np.abs(targets - fitted)
         rounding = np.sum(w * (2 * r * e + gamma(2 * n + 3) * r**2))
-        errs.append(rounding + gamma(48) * alpha * _cp.factor_norms_sq(factors).sum())
+        errs.append(
+            rounding + gamma(48) * alpha * algebra.factor_norms_sq(factors).sum()
+        )
         # and the sweep's rebalance moves the tensor by its scales' rounding (as in
         # test_tensor.py::test_rebalance_keeps_tensor_and_lowers_penalty)
         logs = np.abs(np.log([np.linalg.norm(f, axis=2) for f in factors])).max()

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from _tolerance import assert_within, gamma
-from tme import _cp, tensor
+from tme import algebra, blocks, tensor
 
 SHAPES = [(5,), (3, 4), (2, 3, 4), (2, 3, 2, 3)]
 LETTERS = "abcd"
@@ -91,7 +91,9 @@ def test_batched_block_features_match_definition(shape):
         np.moveaxis(X, d + 1, 1).reshape(n, shape[d], -1) for d in range(len(shape))
     ]
     for mode in range(len(shape)):
-        z = _cp.block_features(np.ascontiguousarray(unfolded[mode]), file_factors, mode)
+        z = blocks.block_features(
+            np.ascontiguousarray(unfolded[mode]), file_factors, mode
+        )
         for g in range(groups):
             others = [file_factors[d][g].T for d in range(len(shape)) if d != mode]
             B = tensor.khatri_rao(others) if others else np.ones((1, rank))
@@ -102,7 +104,7 @@ def test_batched_block_features_match_definition(shape):
                 babs = tensor.khatri_rao([np.abs(b) for b in others]) if others else B
                 tol = 2 * gamma(X[0].size + len(shape)) * (unf @ babs).reshape(-1)
                 assert_within(z[g, i], expected, tol)
-    dense = _cp.dense_weights(file_factors)
+    dense = algebra.dense_weights(file_factors)
     for g in range(groups):
         W = tensor.cp_to_tensor([f[g].T for f in file_factors])
         terms = tensor.cp_to_tensor([np.abs(f[g].T) for f in file_factors])
@@ -115,18 +117,18 @@ def test_rebalance_keeps_tensor_and_lowers_penalty():
     factors = [
         rng.normal(size=(2, 3, i)) * s for i, s in [(4, 10.0), (5, 0.1), (3, 1.0)]
     ]
-    before = _cp.dense_weights(factors)
-    penalty = _cp.factor_norms_sq(factors).sum()
+    before = algebra.dense_weights(factors)
+    penalty = algebra.factor_norms_sq(factors).sum()
     logs = np.abs(np.log(np.stack([np.linalg.norm(f, axis=2) for f in factors])))
-    _cp.rebalance(factors)
+    algebra.rebalance(factors)
     # Each rank-one term is scaled by prod_d target / |a_d| = 1, computed through
     # exp(mean log |a_d|): off 1 by gamma(4 D + 4) (1 + max |log|a_d||); then both
     # folds as in test_cp_to_tensor_and_khatri_rao_match_einsum.
-    terms = _cp.dense_weights([np.abs(f) for f in factors])
+    terms = algebra.dense_weights([np.abs(f) for f in factors])
     scale_err = gamma(4 * 3 + 4) * (1 + logs.max())
     tol = (2 * gamma(3 + 3) + scale_err) * terms
-    assert_within(_cp.dense_weights(factors), before, tol)
-    assert _cp.factor_norms_sq(factors).sum() < penalty
+    assert_within(algebra.dense_weights(factors), before, tol)
+    assert algebra.factor_norms_sq(factors).sum() < penalty
     # every |a_d| * target / |a_d| is the common target, up to a norm of I_d terms
     norms = np.stack([np.linalg.norm(f, axis=2) for f in factors])
     np.testing.assert_allclose(norms, norms[:1].repeat(3, axis=0), rtol=2 * gamma(9))

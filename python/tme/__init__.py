@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from . import io, tensor
+from . import algebra, io, tensor
 from .exceptions import (
     CollapsedExpertWarning,
     ConfigError,
@@ -20,9 +20,11 @@ from .exceptions import (
     TmeError,
     UnsupportedOperationError,
 )
-from .io import load, read_model, reference_forward, reference_predict
+from .io import read_model
+from .loading import load
 from .logistic import TensorLogisticRegression
 from .mixture import TensorMixtureOfExperts
+from .reference import reference_forward, reference_predict
 from .ridge import TensorRidge
 
 if TYPE_CHECKING:
@@ -44,6 +46,7 @@ __all__ = [
     "TmeError",
     "UnsupportedOperationError",
     "__version__",
+    "algebra",
     "io",
     "load",
     "read_model",

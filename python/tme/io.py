@@ -1,6 +1,9 @@
-"""Model files, format v1 (docs/format.md): writing, reading and validating them,
-and a pure-NumPy forward pass that works from a file alone (the reference that the
-Rust core is tested against).
+"""Model files, format v1 (docs/format.md): the writer, the estimators' side of it
+(:class:`ModelFileMixin`), and reading through the one reader, the Rust core.
+
+This module imports no estimator: each estimator turns itself into a file and back
+(``_file_content``, ``_restore``), and :mod:`tme.loading` maps a file's kind to its
+class.
 """
 
 from __future__ import annotations
@@ -9,28 +12,31 @@ import json
 import os
 import struct
 from dataclasses import dataclass, field
-from functools import reduce
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 from safetensors.numpy import save as _st_save
 
 from .exceptions import ModelFormatError
 from .files import write_atomic
 
 if TYPE_CHECKING:
+    from typing_extensions import Self
+
     from ._core import Predictor
 
 __all__ = [
     "FORMAT_VERSION",
+    "FileContent",
     "ModelFile",
-    "load",
+    "ModelFileMixin",
+    "factor_tensors",
+    "limits",
+    "model_bytes",
     "read_model",
-    "reference_forward",
-    "reference_predict",
 ]
 
 FORMAT_VERSION = "1"
@@ -76,6 +82,11 @@ class ModelFile:
         mean = self.tensors.get("input.mean")
         return np.zeros(self.input_shape) if mean is None else mean
 
+    @property
+    def n_iter(self) -> int:
+        """Iterations of the fit that wrote the file (0 when it does not say)."""
+        return int(self.metadata.get("n_iter", "0"))
+
     def factors(self, prefix: str) -> list[NDArray[np.float64]]:
         """Factor tensors ``{prefix}.factor.{d}`` for d = 0..D-1."""
         return [
@@ -97,81 +108,47 @@ def model_bytes(tensors: dict[str, NDArray], metadata: dict[str, str]) -> bytes:
     return struct.pack("<Q", len(text)) + text + raw[8 + n :]
 
 
+def factor_tensors(prefix: str, factors: list[NDArray]) -> dict[str, NDArray]:
+    """The tensors ``{prefix}.factor.{d}`` of one group of CP tensors."""
+    return {f"{prefix}.factor.{d}": f for d, f in enumerate(factors)}
+
+
+@dataclass
+class FileContent:
+    """What one estimator puts in its model file besides the common metadata:
+    its tensors (``input.mean`` is added for it), its own metadata keys, K and
+    D_out."""
+
+    tensors: dict[str, NDArray]
+    metadata: dict[str, str]
+    n_experts: int
+    n_outputs: int
+
+
 class ModelFileMixin:
-    """``to_bytes``/``save`` for the estimators; each supplies ``_model_tensors``."""
+    """Model files for the estimators: ``to_bytes``, ``save``, ``to_predictor``
+    and the class method ``from_model_file``.
 
-    _model_kind: str
+    An estimator sets ``model_kind`` and implements ``_file_content`` (what it
+    writes) and ``_restore`` (how it takes back what :func:`read_model` hands
+    over); everything common to the three kinds lives here.
+    """
 
-    def _model_tensors(self) -> tuple[dict[str, NDArray], dict[str, str]]:
-        from sklearn.utils.validation import check_is_fitted
+    model_kind: ClassVar[str]
+    input_shape_: tuple[int, ...]
+    input_mean_: NDArray[np.float64]
+    n_iter_: int
+    n_features_in_: int
 
-        check_is_fitted(self)
-        shape = tuple(self.input_shape_)  # type: ignore[attr-defined]
-        tensors: dict[str, NDArray] = {"input.mean": self.input_mean_}  # type: ignore[attr-defined]
-        meta: dict[str, str] = {}
-        if self._model_kind == "tlr":
-            tensors["gate.bias"] = self.bias_  # type: ignore[attr-defined]
-            for d, f in enumerate(self.factors_):  # type: ignore[attr-defined]
-                tensors[f"gate.factor.{d}"] = f
-            n_experts, n_outputs = len(self.bias_), 0  # type: ignore[attr-defined]
-            meta["classes"] = json.dumps(np.asarray(self.classes_).tolist())  # type: ignore[attr-defined]
-        elif self._model_kind == "trr":
-            tensors["expert.0.bias"] = self.bias_  # type: ignore[attr-defined]
-            for d, f in enumerate(self.factors_):  # type: ignore[attr-defined]
-                tensors[f"expert.0.factor.{d}"] = f
-            n_experts, n_outputs = 1, len(self.bias_)  # type: ignore[attr-defined]
-            meta["target_ndim"] = str(self._y_ndim)  # type: ignore[attr-defined]
-        else:
-            tensors["gate.bias"] = self.gate_bias_  # type: ignore[attr-defined]
-            for d, f in enumerate(self.gate_factors_):  # type: ignore[attr-defined]
-                tensors[f"gate.factor.{d}"] = f
-            for k, (b, fs, cov) in enumerate(
-                zip(
-                    self.expert_bias_,
-                    self.expert_factors_,
-                    self.covariances_,
-                    strict=True,
-                )  # type: ignore[attr-defined]
-            ):
-                tensors[f"expert.{k}.bias"] = b
-                for d, f in enumerate(fs):
-                    tensors[f"expert.{k}.factor.{d}"] = f
-                tensors[f"expert.{k}.covariance"] = cov
-            n_experts = len(self.gate_bias_)  # type: ignore[attr-defined]
-            n_outputs = self.covariances_.shape[1]  # type: ignore[attr-defined]
-            meta["target_ndim"] = str(self._y_ndim)  # type: ignore[attr-defined]
-            meta["fit_info"] = json.dumps(
-                {
-                    # JSON has no NaN or infinity (the reader rejects them): null.
-                    "log_likelihood": [
-                        float(v) if np.isfinite(v) else None
-                        for v in self.log_likelihood_  # type: ignore[attr-defined]
-                    ],
-                    "converged": bool(self.converged_),  # type: ignore[attr-defined]
-                    "init": self.init_used_,  # type: ignore[attr-defined]
-                }
-            )
-        params = {}
-        for key, value in self.get_params(deep=False).items():  # type: ignore[attr-defined]
-            try:
-                json.dumps(value, allow_nan=False)
-                params[key] = value
-            except (TypeError, ValueError):
-                params[key] = None  # e.g. a RandomState instance, or a NaN
-        meta.update(
-            {
-                "format": "tme",
-                "format_version": FORMAT_VERSION,
-                "model": self._model_kind,
-                "input_shape": json.dumps(list(shape)),
-                "n_experts": str(n_experts),
-                "n_outputs": str(n_outputs),
-                "producer": f"tme {package_version()}",
-                "params": json.dumps(params),
-                "n_iter": str(int(self.n_iter_)),  # type: ignore[attr-defined]
-            }
-        )
-        return tensors, meta
+    if TYPE_CHECKING:
+
+        def get_params(self, deep: bool = True) -> dict[str, Any]: ...
+
+    def _file_content(self) -> FileContent:
+        raise NotImplementedError
+
+    def _restore(self, m: ModelFile) -> None:
+        raise NotImplementedError
 
     def to_bytes(self) -> bytes:
         """The fitted model as the bytes of a model file (format v1).
@@ -187,10 +164,32 @@ class ModelFileMixin:
             or outputs, a size): the file would be refused by the reader, so it is
             not written. The message names the cap.
         """
+        from sklearn.utils.validation import check_is_fitted
+
         from ._core import read_model_bytes
 
-        tensors, meta = self._model_tensors()
-        data = model_bytes(tensors, meta)
+        check_is_fitted(self)
+        content = self._file_content()
+        params = {}
+        for key, value in self.get_params(deep=False).items():
+            try:
+                json.dumps(value, allow_nan=False)
+                params[key] = value
+            except (TypeError, ValueError):
+                params[key] = None  # e.g. a RandomState instance, or a NaN
+        meta = {
+            **content.metadata,
+            "format": "tme",
+            "format_version": FORMAT_VERSION,
+            "model": self.model_kind,
+            "input_shape": json.dumps(list(self.input_shape_)),
+            "n_experts": str(content.n_experts),
+            "n_outputs": str(content.n_outputs),
+            "producer": f"tme {package_version()}",
+            "params": json.dumps(params),
+            "n_iter": str(int(self.n_iter_)),
+        }
+        data = model_bytes({"input.mean": self.input_mean_, **content.tensors}, meta)
         # The writer refuses what the one reader refuses, with the reader's words.
         try:
             read_model_bytes(data)
@@ -231,6 +230,43 @@ class ModelFileMixin:
             The path written.
         """
         return write_atomic(path, self.to_bytes())
+
+    @classmethod
+    def from_model_file(cls, m: ModelFile) -> Self:
+        """The fitted estimator that a validated :class:`ModelFile` describes.
+
+        The Rust reader has checked every informational key that this reads
+        (docs/format.md, "Informational metadata"), so this only parses them.
+
+        Parameters
+        ----------
+        m : ModelFile
+            From :func:`read_model`, of this estimator's kind.
+
+        Returns
+        -------
+        estimator
+            Its predictions equal those of the estimator that was saved, exactly.
+        """
+        if m.kind != cls.model_kind:
+            raise ModelFormatError(
+                f"metadata `model`: expected {cls.model_kind!r} for "
+                f"{cls.__name__}, found {m.kind!r}"
+            )
+        params = json.loads(m.metadata.get("params", "{}"))
+        known = cls().get_params()  # type: ignore[call-arg]
+        # JSON has no tuples: give sequence parameters back their tuple form.
+        est = cls(
+            **{
+                k: tuple(v) if isinstance(v, list) else v
+                for k, v in params.items()
+                if k in known
+            }
+        )
+        est.input_shape_ = m.input_shape
+        est.n_features_in_ = int(np.prod(m.input_shape))
+        est._restore(m)
+        return est
 
 
 # --------------------------------------------------------------------------- reading
@@ -308,178 +344,3 @@ def read_model(source: PathLike | bytes) -> ModelFile:
         tensors=dict(raw["tensors"]),
         metadata=dict(raw["metadata"]),
     )
-
-
-def load(path: PathLike) -> Any:
-    """Load a model file as a fitted estimator.
-
-    Parameters
-    ----------
-    path : str or path-like
-
-    Returns
-    -------
-    TensorRidge, TensorLogisticRegression or TensorMixtureOfExperts
-        Its predictions equal those of the estimator that was saved, exactly.
-
-    Examples
-    --------
-    >>> import numpy as np, tempfile, os, tme
-    >>> X, y = np.random.default_rng(0).normal(size=(50, 2, 3)), np.arange(50.0)
-    >>> model = tme.TensorRidge().fit(X, y)
-    >>> path = os.path.join(tempfile.mkdtemp(), "trr.tme")
-    >>> _ = model.save(path)
-    >>> bool(np.array_equal(tme.load(path).predict(X), model.predict(X)))
-    True
-    """
-    return from_model_file(read_model(path))
-
-
-def from_model_file(m: ModelFile) -> Any:
-    """Rebuild a fitted estimator from a validated :class:`ModelFile`.
-
-    The Rust reader has checked every informational key that this reads
-    (docs/format.md, "Informational metadata"), so this only parses them.
-    """
-    from .logistic import TensorLogisticRegression
-    from .mixture import TensorMixtureOfExperts
-    from .ridge import TensorRidge
-
-    cls = {
-        "trr": TensorRidge,
-        "tlr": TensorLogisticRegression,
-        "tme": TensorMixtureOfExperts,
-    }[m.kind]
-    meta = m.metadata
-    params = json.loads(meta.get("params", "{}"))
-    known = cls().get_params()
-    # JSON has no tuples: give sequence parameters back their tuple form.
-    est = cls(
-        **{
-            k: tuple(v) if isinstance(v, list) else v
-            for k, v in params.items()
-            if k in known
-        }
-    )
-    est.input_shape_ = m.input_shape
-    est.n_features_in_ = int(np.prod(m.input_shape))
-    n_iter = int(meta.get("n_iter", "0"))
-    mean = m.input_mean
-    if m.kind != "tlr":
-        est._y_ndim = int(meta.get("target_ndim", "2"))
-    if m.kind == "tlr":
-        est.classes_ = _classes_array(
-            json.loads(meta["classes"])
-            if "classes" in meta
-            else list(range(m.n_experts))
-        )
-        est.objective_ = float("nan")
-        est._set_fitted(m.factors("gate"), m.tensors["gate.bias"], mean, n_iter)
-    elif m.kind == "trr":
-        est._set_fitted(m.factors("expert.0"), m.tensors["expert.0.bias"], mean, n_iter)
-    else:
-        info = json.loads(meta.get("fit_info", "{}"))
-        est.log_likelihood_ = np.array(
-            [np.nan if v is None else v for v in info.get("log_likelihood", [])],
-            dtype=float,
-        )
-        est.converged_ = bool(info.get("converged", False))
-        est.init_used_ = str(info.get("init", "file"))
-        est._set_fitted(
-            m.factors("gate"),
-            m.tensors["gate.bias"],
-            [m.factors(f"expert.{k}") for k in range(m.n_experts)],
-            np.stack([m.tensors[f"expert.{k}.bias"] for k in range(m.n_experts)]),
-            np.stack([m.tensors[f"expert.{k}.covariance"] for k in range(m.n_experts)]),
-            mean,
-            n_iter,
-        )
-    return est
-
-
-def _classes_array(classes: list[Any]) -> NDArray:
-    """Class labels as written (JSON numbers, strings or booleans) in the NumPy dtype
-    that holds them exactly: integers above 2**63 - 1 need uint64, which
-    ``np.asarray`` would turn into float64."""
-    if classes and all(isinstance(c, int) and not isinstance(c, bool) for c in classes):
-        if min(classes) >= 0 and max(classes) > np.iinfo(np.int64).max:
-            return np.array(classes, dtype=np.uint64)
-        if (
-            min(classes) < np.iinfo(np.int64).min
-            or max(classes) > np.iinfo(np.int64).max
-        ):
-            return np.array(classes, dtype=object)
-        return np.array(classes, dtype=np.int64)
-    return np.asarray(classes)
-
-
-# ---------------------------------------------------------------- reference forward
-
-
-def _dense(factors: list[NDArray], group: int) -> NDArray:
-    """Dense flattened weight of one group: sum_r kron(f_0[g, r], ..., f_D-1[g, r])."""
-    rank = factors[0].shape[1]
-    return sum(reduce(np.kron, [f[group, r] for f in factors]) for r in range(rank))
-
-
-def reference_forward(
-    source: PathLike | bytes | ModelFile, X: ArrayLike
-) -> dict[str, NDArray]:
-    """Forward pass of a model file in plain NumPy, from the file alone.
-
-    The reference for the Rust core: it folds the CP factors with ``np.kron``
-    exactly as docs/format.md defines the dense weights.
-
-    Parameters
-    ----------
-    source : path-like, bytes or ModelFile
-    X : array_like of shape (n, *input_shape) or (n, P)
-
-    Returns
-    -------
-    dict
-        ``"gate"`` (n, K) gate/class probabilities (tme, tlr); ``"experts"``
-        (n, K, D_out) expert means (tme, trr); ``"prediction"``: (n, D_out) for
-        tme/trr, (n, K) probabilities for tlr; ``"covariance"`` (n, D_out, D_out)
-        for tme.
-    """
-    m = source if isinstance(source, ModelFile) else read_model(source)
-    p = int(np.prod(m.input_shape))
-    x = np.asarray(X, dtype=np.float64).reshape(-1, p) - m.input_mean.reshape(-1)
-    out: dict[str, NDArray] = {}
-    if m.kind in ("tme", "tlr"):
-        gf = m.factors("gate")
-        v = np.stack([_dense(gf, k) for k in range(m.n_experts)])
-        logits = x @ v.T + m.tensors["gate.bias"]
-        logits -= logits.max(axis=1, keepdims=True)
-        g = np.exp(logits)
-        out["gate"] = g / g.sum(axis=1, keepdims=True)
-    if m.kind in ("tme", "trr"):
-        mus = []
-        for k in range(m.n_experts):
-            fk = m.factors(f"expert.{k}")
-            w = np.stack([_dense(fk, j) for j in range(m.n_outputs)])
-            mus.append(x @ w.T + m.tensors[f"expert.{k}.bias"])
-        out["experts"] = np.stack(mus, axis=1)
-    if m.kind == "tlr":
-        out["prediction"] = out["gate"]
-    elif m.kind == "trr":
-        out["prediction"] = out["experts"][:, 0]
-    else:
-        g, mu = out["gate"], out["experts"]
-        y = np.einsum("nk,nkj->nj", g, mu)
-        cov = np.stack(
-            [m.tensors[f"expert.{k}.covariance"] for k in range(m.n_experts)]
-        )
-        second = np.einsum("nk,kij->nij", g, cov) + np.einsum(
-            "nk,nki,nkj->nij", g, mu, mu
-        )
-        out["prediction"] = y
-        out["covariance"] = second - np.einsum("ni,nj->nij", y, y)
-    return out
-
-
-def reference_predict(source: PathLike | bytes | ModelFile, X: ArrayLike) -> NDArray:
-    """``reference_forward(source, X)["prediction"]``: (n, D_out), or class
-    probabilities (n, K) for tlr."""
-    return reference_forward(source, X)["prediction"]

@@ -7,7 +7,9 @@ mixture of experts is trained on the responsibilities.
 
 from __future__ import annotations
 
+import json
 import warnings
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,8 +19,9 @@ from sklearn.base import ClassifierMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.multiclass import check_classification_targets
 
-from . import _cp, validation
-from .io import ModelFileMixin
+from . import algebra, blocks, validation
+from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
+from .single_cp import SingleCPModel
 
 __all__ = ["TensorLogisticRegression"]
 
@@ -60,25 +63,25 @@ def fit_softmax_factors(
     """
     n_modes = len(factors)
     k, rank = factors[0].shape[:2]
-    previous = np.append(_cp.dense_weights(factors).ravel(), bias)
+    previous = np.append(algebra.dense_weights(factors).ravel(), bias)
     objective = np.inf
     for sweep in range(1, max_sweeps + 1):
         blocks_converged = True
         for d in range(n_modes):
-            z = _cp.block_features(unfolded[d], factors, d)
+            z = blocks.block_features(unfolded[d], factors, d)
             coef = np.swapaxes(factors[d], 1, 2).reshape(k, -1)
-            coef, bias, loss, ok = _cp.softmax_block(
+            coef, bias, loss, ok = blocks.softmax_block(
                 z, coef, bias, targets, weights, alpha, block_maxiter, tol
             )
             blocks_converged &= ok
             factors[d] = np.swapaxes(coef.reshape(k, -1, rank), 1, 2).copy()
             data_loss = loss - alpha * float(np.sum(coef * coef))
-        _cp.rebalance(factors)  # same tensors, smaller penalty
-        objective = data_loss + alpha * float(np.sum(_cp.factor_norms_sq(factors)))
+        algebra.rebalance(factors)  # same tensors, smaller penalty
+        objective = data_loss + alpha * float(np.sum(algebra.factor_norms_sq(factors)))
         if n_modes == 1:
             return factors, bias, objective, sweep, blocks_converged
-        current = np.append(_cp.dense_weights(factors).ravel(), bias)
-        if _cp.relative_change(current, previous) <= tol:
+        current = np.append(algebra.dense_weights(factors).ravel(), bias)
+        if algebra.relative_change(current, previous) <= tol:
             return factors, bias, objective, sweep, True
         previous = current
     return factors, bias, objective, max_sweeps, False
@@ -105,10 +108,10 @@ def softmax_objective(
     loss = 0.0
     grad_logits = np.zeros_like(targets)
     for d in range(len(factors)):
-        z = _cp.block_features(unfolded[d], factors, d)
+        z = blocks.block_features(unfolded[d], factors, d)
         coef = np.swapaxes(factors[d], 1, 2).reshape(k, -1)
         logits = np.matmul(z, coef[:, :, None])[:, :, 0].T + bias
-        loss, grad_logits = _cp.softmax_loss(logits, targets, weights)
+        loss, grad_logits = blocks.softmax_loss(logits, targets, weights)
         g = np.matmul(np.swapaxes(z, 1, 2), grad_logits.T[:, :, None])[:, :, 0]
         grads.append(np.swapaxes(g.reshape(k, -1, rank), 1, 2) + 2 * alpha * factors[d])
     loss += alpha * float(sum(np.sum(f * f) for f in factors))
@@ -169,7 +172,7 @@ def refine_softmax_factors(
     )
     theta, objective = (res.x, float(res.fun)) if res.fun <= f0 else (theta0, f0)
     fs, b = unpack(theta)
-    fs = _cp.rebalance([f.copy() for f in fs])
+    fs = algebra.rebalance([f.copy() for f in fs])
     return fs, b.copy(), objective, int(res.nit), res.nit < max_iter
 
 
@@ -184,14 +187,12 @@ def start_factors(
     """Data-driven start of a CP softmax model: the other modes from the class-mean
     differences, the first mode at zero, biases at the log class frequencies."""
     prior = weights @ targets / weights.sum()
-    factors = _cp.cross_moment_start(Xc, targets.T, weights, shape, rank, rng)
+    factors = blocks.cross_moment_start(Xc, targets.T, weights, shape, rank, rng)
     factors[0] = np.zeros_like(factors[0])
     return factors, np.log(np.clip(prior, 1e-12, None))
 
 
-class TensorLogisticRegression(
-    ModelFileMixin, ClassifierMixin, validation.SingleCPModel
-):
+class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, SingleCPModel):
     """Multiclass tensor logistic regression (softmax with a CP tensor per class).
 
     ``p(k | X) = softmax_k(b_k + <V_k, X>)`` with ``V_k`` of CP rank R, fitted by
@@ -256,7 +257,7 @@ class TensorLogisticRegression(
     (2, 2)
     """
 
-    _model_kind = "tlr"
+    model_kind = "tlr"
 
     @validation.single_blas_thread
     def fit(
@@ -323,7 +324,7 @@ class TensorLogisticRegression(
                 f"{'' if present.size == 1 else 'es'}"
             )
         factors, bias = start_factors(Xc, targets, sw, shape, rank, rng)
-        unfolded = validation.unfoldings(Xc, shape)
+        unfolded = algebra.unfoldings(Xc, shape)
         if len(shape) > 1:
             factors, bias, *_ = fit_softmax_factors(
                 unfolded, targets, sw, factors, bias, alpha_fit, _WARM_SWEEPS, tol, 50
@@ -335,7 +336,7 @@ class TensorLogisticRegression(
         # X is only ever divided (ex >= 0): the class weights shrink, the logits
         # are those fitted, so nothing can overflow here
         self._set_fitted(
-            _cp.scaled_factors(factors, -ex),
+            algebra.scaled_factors(factors, -ex),
             bias,
             np.ldexp(mean, ex).reshape(shape),
             n_iter,
@@ -351,14 +352,24 @@ class TensorLogisticRegression(
 
     def _set_fitted(
         self, factors: list[NDArray], bias: NDArray, mean: NDArray, n_iter: int
-    ) -> None:
-        self.factors_ = factors
-        self.bias_ = bias
-        self.input_mean_ = mean
-        self.n_iter_ = n_iter
-        self._weights = _cp.dense_weights(factors)
-        self.coef_ = self._weights.reshape(-1, *self.input_shape_)
-        self.intercept_ = bias - self._weights @ mean.reshape(-1)
+    ) -> tuple[NDArray, NDArray]:
+        self.coef_, self.intercept_ = super()._set_fitted(factors, bias, mean, n_iter)
+        return self.coef_, self.intercept_
+
+    def _file_content(self) -> FileContent:
+        tensors = {"gate.bias": self.bias_, **factor_tensors("gate", self.factors_)}
+        meta = {"classes": json.dumps(np.asarray(self.classes_).tolist())}
+        return FileContent(tensors, meta, len(self.bias_), 0)
+
+    def _restore(self, m: ModelFile) -> None:
+        if "classes" in m.metadata:
+            self.classes_ = _classes_array(json.loads(m.metadata["classes"]))
+        else:
+            self.classes_ = np.arange(m.n_experts)
+        self.objective_ = float("nan")
+        self._set_fitted(
+            m.factors("gate"), m.tensors["gate.bias"], m.input_mean, m.n_iter
+        )
 
     def _logits(self, X: ArrayLike, method: str) -> NDArray[np.float64]:
         """Class logits (n, n_classes), checked finite: every method needs them."""
@@ -413,3 +424,18 @@ class TensorLogisticRegression(
         """
         logits = self._logits(X, "predict")
         return self.classes_[np.argmax(logits, axis=1)]
+
+
+def _classes_array(classes: list[Any]) -> NDArray:
+    """Class labels as written (JSON numbers, strings or booleans) in the NumPy dtype
+    that holds them exactly: integers above 2**63 - 1 need uint64, which
+    ``np.asarray`` would turn into float64."""
+    if classes and all(isinstance(c, int) and not isinstance(c, bool) for c in classes):
+        lo, hi = min(classes), max(classes)
+        int64 = np.iinfo(np.int64)
+        if lo >= 0 and hi > int64.max:
+            return np.array(classes, dtype=np.uint64)
+        if lo < int64.min or hi > int64.max:
+            return np.array(classes, dtype=object)
+        return np.array(classes, dtype=np.int64)
+    return np.asarray(classes)

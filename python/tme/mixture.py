@@ -7,6 +7,7 @@ complete log-likelihood, so the penalised log-likelihood never decreases.
 
 from __future__ import annotations
 
+import json
 import warnings
 from typing import Any
 
@@ -18,9 +19,9 @@ from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_array, check_random_state
 
-from . import _cp, validation
+from . import algebra, blocks, validation
 from .exceptions import CollapsedExpertWarning
-from .io import ModelFileMixin
+from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
 from .logistic import fit_softmax_factors, start_factors
 from .ridge import fit_ridge_factors
 
@@ -129,7 +130,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     True
     """
 
-    _model_kind = "tme"
+    model_kind = "tme"
 
     def __init__(
         self,
@@ -256,7 +257,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         Xc = X2 - mean
         problem = _Problem(
             Xc=Xc,
-            unfolded=validation.unfoldings(Xc, shape),
+            unfolded=algebra.unfoldings(Xc, shape),
             Y=Y,
             shape=shape,
             gate_rank=gate_rank,
@@ -288,9 +289,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self.init_used_ = best.init_used
         with validation.overflow_checked():
             self._set_fitted(
-                _cp.scaled_factors(best.gate_factors, -ex),
+                algebra.scaled_factors(best.gate_factors, -ex),
                 best.gate_bias,
-                [_cp.scaled_factors(f, ey - ex) for f in best.expert_factors],
+                [algebra.scaled_factors(f, ey - ex) for f in best.expert_factors],
                 np.ldexp(best.expert_bias, ey),
                 np.ldexp(best.cov, 2 * ey),
                 np.ldexp(mean, ex).reshape(shape),
@@ -343,10 +344,53 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self.covariances_ = covariances
         self.input_mean_ = mean
         self.n_iter_ = n_iter
-        self._gate_weights = _cp.dense_weights(gate_factors)  # (K, P)
+        self._gate_weights = algebra.dense_weights(gate_factors)  # (K, P)
         self._expert_weights = np.stack(
-            [_cp.dense_weights(f) for f in expert_factors]
+            [algebra.dense_weights(f) for f in expert_factors]
         )  # (K, J, P)
+
+    def _file_content(self) -> FileContent:
+        tensors = {"gate.bias": self.gate_bias_}
+        tensors.update(factor_tensors("gate", self.gate_factors_))
+        experts = zip(
+            self.expert_bias_, self.expert_factors_, self.covariances_, strict=True
+        )
+        for k, (bias, factors, cov) in enumerate(experts):
+            tensors[f"expert.{k}.bias"] = bias
+            tensors.update(factor_tensors(f"expert.{k}", factors))
+            tensors[f"expert.{k}.covariance"] = cov
+        info = {
+            # JSON has no NaN or infinity (the reader rejects them): null.
+            "log_likelihood": [
+                float(v) if np.isfinite(v) else None for v in self.log_likelihood_
+            ],
+            "converged": bool(self.converged_),
+            "init": self.init_used_,
+        }
+        meta = {"target_ndim": str(self._y_ndim), "fit_info": json.dumps(info)}
+        return FileContent(
+            tensors, meta, len(self.gate_bias_), self.covariances_.shape[1]
+        )
+
+    def _restore(self, m: ModelFile) -> None:
+        self._y_ndim = int(m.metadata.get("target_ndim", "2"))
+        info = json.loads(m.metadata.get("fit_info", "{}"))
+        self.log_likelihood_ = np.array(
+            [np.nan if v is None else v for v in info.get("log_likelihood", [])],
+            dtype=float,
+        )
+        self.converged_ = bool(info.get("converged", False))
+        self.init_used_ = str(info.get("init", "file"))
+        k = range(m.n_experts)
+        self._set_fitted(
+            m.factors("gate"),
+            m.tensors["gate.bias"],
+            [m.factors(f"expert.{e}") for e in k],
+            np.stack([m.tensors[f"expert.{e}.bias"] for e in k]),
+            np.stack([m.tensors[f"expert.{e}.covariance"] for e in k]),
+            m.input_mean,
+            m.n_iter,
+        )
 
     # --------------------------------------------------------------- prediction
 
@@ -589,7 +633,7 @@ class _Problem:
         self.groups = [
             [e for e in range(self.k) if ranks[e] == r] for r in sorted(set(ranks))
         ]
-        self.use_moments = _cp.use_moments(shape, max(ranks), self.j)
+        self.use_moments = blocks.use_moments(shape, max(ranks), self.j)
 
     # The first M-step: experts and gate fitted to the initial responsibilities.
     def start(self, resp: NDArray, rng: np.random.Generator) -> _State:
@@ -612,7 +656,7 @@ class _Problem:
         s.expert_factors = [[] for _ in range(self.k)]
         s.expert_bias = np.zeros((self.k, self.j))
         moments = (
-            _cp.Moments(self.Xc, self.Y, resp.T, self.shape)
+            blocks.Moments(self.Xc, self.Y, resp.T, self.shape)
             if self.use_moments
             else None
         )
@@ -620,7 +664,7 @@ class _Problem:
             # every (expert, output) pair of the group is one weighted CP ridge
             w = np.repeat(resp[:, group].T, self.j, axis=0)  # (G * J, n)
             targets = np.tile(self.Y.T, (len(group), 1))
-            factors = _cp.cross_moment_start(
+            factors = blocks.cross_moment_start(
                 self.Xc, targets, w, self.shape, self.ranks[group[0]], rng
             )
             factors, bias, _, _ = fit_ridge_factors(
@@ -659,8 +703,8 @@ class _Problem:
     def _forward(self, s: _State) -> None:
         """Gate logits and expert means on the training set, in one GEMM."""
         dense = np.concatenate(
-            [_cp.dense_weights(s.gate_factors)]
-            + [_cp.dense_weights(f) for f in s.expert_factors]
+            [algebra.dense_weights(s.gate_factors)]
+            + [algebra.dense_weights(f) for f in s.expert_factors]
         )
         out = self.Xc @ dense.T
         s.gate_logits = out[:, : self.k] + s.gate_bias
@@ -675,11 +719,11 @@ class _Problem:
         return resp, float(np.sum(log_norm)) - self._penalty(s) + self.log_offset
 
     def _penalty(self, s: _State) -> float:
-        gate = self.gate_alpha * float(np.sum(_cp.factor_norms_sq(s.gate_factors)))
+        gate = self.gate_alpha * float(np.sum(algebra.factor_norms_sq(s.gate_factors)))
         experts = 0.0
         for e in range(self.k):
             prec = np.linalg.inv(s.cov[e])
-            norms = _cp.factor_norms_sq(s.expert_factors[e])  # (J,)
+            norms = algebra.factor_norms_sq(s.expert_factors[e])  # (J,)
             experts += 0.5 * self.expert_alpha * float(np.diag(prec) @ norms)
             experts += 0.5 * self.eps * float(np.trace(prec))
         return gate + experts
@@ -698,15 +742,15 @@ class _Problem:
         ratio[:, np.arange(self.j), np.arange(self.j)] = 0.0
         moments = None
         if self.use_moments:
-            moments = _cp.Moments(self.Xc, self.Y, resp.T, self.shape)
+            moments = blocks.Moments(self.Xc, self.Y, resp.T, self.shape)
         for d in range(len(self.shape)):
             sets = [s.gate_factors]
             if moments is None:
                 sets += [self._stacked(s, group) for group in self.groups]
-            feats = _cp.block_features_many(self.unfolded[d], sets, d)
+            feats = blocks.block_features_many(self.unfolded[d], sets, d)
             z = feats[0]
             coef = np.swapaxes(s.gate_factors[d], 1, 2).reshape(self.k, -1)
-            coef, s.gate_bias, _, _ = _cp.softmax_block(
+            coef, s.gate_bias, _, _ = blocks.softmax_block(
                 z,
                 coef,
                 s.gate_bias,
@@ -725,9 +769,9 @@ class _Problem:
                     self._expert_block_direct(s, resp, ratio, group, d, feats[1 + i])
                 else:
                     self._expert_block_moments(s, moments, ratio, group, d)
-        _cp.rebalance(s.gate_factors)  # same gate, smaller penalty
+        algebra.rebalance(s.gate_factors)  # same gate, smaller penalty
         for factors in s.expert_factors:
-            _cp.rebalance(factors)  # same means, smaller penalty
+            algebra.rebalance(factors)  # same means, smaller penalty
         if moments is not None:
             self._forward(s)
         self._update_covariances(s, resp, moments)
@@ -768,16 +812,21 @@ class _Problem:
             z = z_all[rows]
             resid = self.Y[None] - s.mu[g]  # (G, n, J)
             target = self.Y[:, j][None] + np.einsum("gnl,gl->gn", resid, ratio[g, j])
-            coef, bias = _cp.ridge_block(z, resp[:, g].T, target, self.expert_alpha)
+            coef, bias = blocks.ridge_block(z, resp[:, g].T, target, self.expert_alpha)
             self._store(s, group, j, d, coef, bias)
             s.mu[g, :, j] = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
 
     def _expert_block_moments(
-        self, s: _State, moments: _cp.Moments, ratio: NDArray, group: list[int], d: int
+        self,
+        s: _State,
+        moments: blocks.Moments,
+        ratio: NDArray,
+        group: list[int],
+        d: int,
     ) -> None:
         """Eq. (E) from the responsibility-weighted moments: no pass over the data."""
         g = np.asarray(group)
-        dense = np.stack([_cp.dense_weights(s.expert_factors[e]) for e in group])
+        dense = np.stack([algebra.dense_weights(s.expert_factors[e]) for e in group])
         for j in range(self.j):
             a = ratio[g, j]  # (G, J)
             u = a.copy()
@@ -793,21 +842,21 @@ class _Problem:
             )
             self._store(s, group, j, d, coef, bias)
             for i, e in enumerate(group):
-                dense[i, j] = _cp.dense_weights(
+                dense[i, j] = algebra.dense_weights(
                     [f[j : j + 1] for f in s.expert_factors[e]]
                 )[0]
 
     def _update_covariances(
-        self, s: _State, resp: NDArray, moments: _cp.Moments | None
+        self, s: _State, resp: NDArray, moments: blocks.Moments | None
     ) -> None:
         mass = np.maximum(resp.sum(axis=0), 1e-12 * self.n)
         for e in range(self.k):
             if moments is not None:
-                dense = _cp.dense_weights(s.expert_factors[e])
+                dense = algebra.dense_weights(s.expert_factors[e])
                 scatter = moments.residual_scatter(e, dense, s.expert_bias[e])
             else:
                 r = self.Y - s.mu[e]
                 scatter = (r * resp[:, e : e + 1]).T @ r
-            norms = _cp.factor_norms_sq(s.expert_factors[e])
+            norms = algebra.factor_norms_sq(s.expert_factors[e])
             cov = scatter + np.diag(self.expert_alpha * norms + self.eps)
             s.cov[e] = 0.5 * (cov + cov.T) / mass[e]

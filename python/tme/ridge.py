@@ -11,8 +11,9 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import RegressorMixin
 from sklearn.exceptions import ConvergenceWarning
 
-from . import _cp, validation
-from .io import ModelFileMixin
+from . import algebra, blocks, validation
+from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
+from .single_cp import SingleCPModel
 
 __all__ = ["TensorRidge"]
 
@@ -25,7 +26,7 @@ def fit_ridge_factors(
     alpha: float,
     max_sweeps: int,
     tol: float,
-    moments: _cp.Moments | None = None,
+    moments: blocks.Moments | None = None,
     moment_sets: NDArray | None = None,
 ) -> tuple[list[NDArray], NDArray, int, bool]:
     """Weighted ALS for G independent CP ridge problems sharing one design.
@@ -62,18 +63,20 @@ def fit_ridge_factors(
     for sweep in range(1, max_sweeps + 1):
         for d in range(n_modes):
             if moments is None:
-                z = _cp.block_features(unfolded[d], factors, d)
-                coef, bias = _cp.ridge_block(z, w, targets, alpha)
+                z = blocks.block_features(unfolded[d], factors, d)
+                coef, bias = blocks.ridge_block(z, w, targets, alpha)
             else:
                 coef, bias, sse = moments.ridge_block(
                     which, factors, d, u, None, None, alpha
                 )
             factors[d] = np.swapaxes(coef.reshape(g, -1, rank), 1, 2).copy()
-        _cp.rebalance(factors)  # same tensors, smaller penalty
+        algebra.rebalance(factors)  # same tensors, smaller penalty
         if moments is None:
             fitted = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
             sse = np.sum(w * (targets - fitted) ** 2, axis=1)
-        objective = float(np.sum(sse) + alpha * np.sum(_cp.factor_norms_sq(factors)))
+        objective = float(
+            np.sum(sse) + alpha * np.sum(algebra.factor_norms_sq(factors))
+        )
         # A single mode is solved exactly by one sweep.
         if n_modes == 1 or previous - objective <= tol * abs(objective):
             return factors, bias, sweep, True
@@ -81,7 +84,7 @@ def fit_ridge_factors(
     return factors, bias, max_sweeps, False
 
 
-class TensorRidge(ModelFileMixin, RegressorMixin, validation.SingleCPModel):
+class TensorRidge(ModelFileMixin, RegressorMixin, SingleCPModel):
     """Tensor ridge regression with CP (rank-R) weight tensors.
 
     For each output j, ``y_j = b_j + <W_j, X> + noise`` with
@@ -139,7 +142,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, validation.SingleCPModel):
     True
     """
 
-    _model_kind = "trr"
+    model_kind = "trr"
 
     def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
         tags = super().__sklearn_tags__()
@@ -182,17 +185,17 @@ class TensorRidge(ModelFileMixin, RegressorMixin, validation.SingleCPModel):
         targets = np.ldexp(y2.reshape(y2.shape[0], -1), -ey).T.copy()  # (J, n)
         alpha_fit = validation.rescaled_penalty(alpha, ey - ex, len(shape), 2 * ey)
         sw, mean, Xc, rng = self._centred(X2, sample_weight)
-        unfolded = validation.unfoldings(Xc, shape)
-        factors = _cp.cross_moment_start(Xc, targets, sw, shape, rank, rng)
+        unfolded = algebra.unfoldings(Xc, shape)
+        factors = blocks.cross_moment_start(Xc, targets, sw, shape, rank, rng)
         moments = None
-        if _cp.use_moments(shape, rank, len(targets)):
-            moments = _cp.Moments(Xc, targets.T, sw[None], shape)
+        if blocks.use_moments(shape, rank, len(targets)):
+            moments = blocks.Moments(Xc, targets.T, sw[None], shape)
         factors, bias, n_iter, converged = fit_ridge_factors(
             unfolded, targets, sw, factors, alpha_fit, max_iter, tol, moments
         )
         with validation.overflow_checked():
             self._set_fitted(
-                _cp.scaled_factors(factors, ey - ex),
+                algebra.scaled_factors(factors, ey - ex),
                 np.ldexp(bias, ey),
                 np.ldexp(mean, ex).reshape(shape),
                 n_iter,
@@ -219,18 +222,24 @@ class TensorRidge(ModelFileMixin, RegressorMixin, validation.SingleCPModel):
 
     def _set_fitted(
         self, factors: list[NDArray], bias: NDArray, mean: NDArray, n_iter: int
-    ) -> None:
-        self.factors_ = factors
-        self.bias_ = bias
-        self.input_mean_ = mean
-        self.n_iter_ = n_iter
-        self._weights = _cp.dense_weights(factors)  # (J, P)
-        intercept = bias - self._weights @ mean.reshape(-1)
-        coef = self._weights.reshape(-1, *self.input_shape_)
+    ) -> tuple[NDArray, NDArray]:
+        coef, intercept = super()._set_fitted(factors, bias, mean, n_iter)
         if self._y_ndim == 1:
             self.coef_, self.intercept_ = coef[0], float(intercept[0])
         else:
             self.coef_, self.intercept_ = coef, intercept
+        return coef, intercept
+
+    def _file_content(self) -> FileContent:
+        tensors = {"expert.0.bias": self.bias_}
+        tensors.update(factor_tensors("expert.0", self.factors_))
+        meta = {"target_ndim": str(self._y_ndim)}
+        return FileContent(tensors, meta, 1, len(self.bias_))
+
+    def _restore(self, m: ModelFile) -> None:
+        self._y_ndim = int(m.metadata.get("target_ndim", "2"))
+        bias = m.tensors["expert.0.bias"]
+        self._set_fitted(m.factors("expert.0"), bias, m.input_mean, m.n_iter)
 
     def predict(self, X: ArrayLike) -> NDArray[np.float64]:
         """Predict the outputs.

@@ -16,10 +16,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from sklearn.base import BaseEstimator
-from sklearn.utils import check_random_state
 from sklearn.utils.validation import (
-    _check_sample_weight,
     check_is_fitted,
     validate_data,
 )
@@ -365,60 +362,3 @@ def check_finite_parameters(
             f"{what}: the fitted {', '.join(bad)} overflow float64 ({limit}); "
             "rescale the data"
         )
-
-
-def unfoldings(Xc: NDArray[np.float64], shape: Sequence[int]) -> list[NDArray]:
-    """Mode-d unfoldings of every sample, one (n, I_d, P / I_d) array per mode.
-
-    Computed once per fit so that each ALS or gate block is a single GEMM.
-    """
-    n = Xc.shape[0]
-    X = Xc.reshape(n, *shape)
-    return [
-        np.ascontiguousarray(np.moveaxis(X, d + 1, 1)).reshape(n, shape[d], -1)
-        for d in range(len(shape))
-    ]
-
-
-class SingleCPModel(BaseEstimator):
-    """Constructor and fit prologue shared by TensorRidge and TensorLogisticRegression
-    (one CP tensor per output or class, one rank, one penalty)."""
-
-    def __init__(
-        self,
-        rank: int = 1,
-        alpha: float = 1e-2,
-        input_shape: tuple[int, ...] | None = None,
-        max_iter: int = 200,
-        tol: float = 1e-6,
-        random_state: Any = None,
-    ) -> None:
-        self.rank = rank
-        self.alpha = alpha
-        self.input_shape = input_shape
-        self.max_iter = max_iter
-        self.tol = tol
-        self.random_state = random_state
-
-    def _checked_params(self, *, strict_tol: bool) -> tuple[int, float, int, float]:
-        """(rank, alpha, max_iter, tol), each checked with a clear ValueError."""
-        return (
-            check_int("rank", self.rank, 1),
-            check_float("alpha", self.alpha, 0.0, strict=False),
-            check_int("max_iter", self.max_iter, 1),
-            check_float("tol", self.tol, 0.0, strict=strict_tol),
-        )
-
-    def _centred(
-        self, X2: NDArray, sample_weight: Any
-    ) -> tuple[NDArray, NDArray, NDArray, np.random.Generator]:
-        """Sample weights, the weighted input mean, the centred samples and the
-        generator seeded from ``random_state``."""
-        sw = _check_sample_weight(sample_weight, X2, ensure_non_negative=True)
-        if sw.sum() <= 0:
-            raise ValueError("sample_weight must have a positive sum; found all zeros")
-        mean = sw @ X2 / sw.sum()
-        rng = np.random.default_rng(
-            check_random_state(self.random_state).randint(2**31 - 1)
-        )
-        return sw, mean, X2 - mean, rng

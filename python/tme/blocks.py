@@ -1,4 +1,5 @@
-"""Batched building blocks of the CP fits: block features, ridge and softmax blocks.
+"""Batched building blocks of the CP fits: block features, ridge and softmax blocks,
+starts and the second moments of the N-free ridge blocks.
 
 A "group" is one CP weight tensor (an output of a ridge model, a class of the gate,
 an expert for one output); factors are stored as in the model file, one array of
@@ -17,23 +18,9 @@ from scipy.linalg import LinAlgWarning
 from scipy.linalg.blas import dsyrk
 from scipy.optimize import minimize
 
+from .algebra import other_modes_khatri_rao
+
 Array = NDArray[np.float64]
-
-
-def other_modes_khatri_rao(factors: list[Array], mode: int) -> Array:
-    """Khatri-Rao product of every mode but ``mode``, per group: (G, P / I_d, R).
-
-    Rows run over the other modes in increasing order, C order, matching the
-    columns of the mode-``mode`` unfolding.
-    """
-    g, r = factors[0].shape[:2]
-    kr = np.ones((g, 1, r))
-    for d, f in enumerate(factors):
-        if d != mode:
-            kr = (kr[:, :, None, :] * np.swapaxes(f, 1, 2)[:, None, :, :]).reshape(
-                g, -1, r
-            )
-    return kr
 
 
 def block_features(unfolded: Array, factors: list[Array], mode: int) -> Array:
@@ -61,48 +48,6 @@ def block_features_many(
         out.append(np.ascontiguousarray(part).reshape(g, n, i_d * r))
         start += g * r
     return out
-
-
-def dense_weights(factors: list[Array]) -> Array:
-    """Fold CP factors into dense flattened weights, one row per group: (G, P)."""
-    g, r = factors[0].shape[:2]
-    # Khatri-Rao products of all modes but the last, (G, P / I_last, R), then one
-    # matmul with the last factor: never a (G, P, R) array (8 GB for P = 2^22, R = 255).
-    out = np.swapaxes(factors[0], 1, 2)  # (G, I_0, R)
-    if len(factors) == 1:
-        return out.sum(axis=2)
-    for f in factors[1:-1]:
-        out = (out[:, :, None, :] * np.swapaxes(f, 1, 2)[:, None, :, :]).reshape(
-            g, -1, r
-        )
-    return (out @ factors[-1]).reshape(g, -1)  # (G, P/I_last, R) @ (G, R, I_last)
-
-
-def scaled_factors(factors: list[Array], log2_scale: float) -> list[Array]:
-    """Factors of the CP tensors times ``2**log2_scale``, the scale spread evenly
-    over the modes so that a balanced set (see :func:`rebalance`) stays balanced.
-
-    Exact (a power of two per mode) when ``log2_scale`` is a multiple of the
-    number of modes.
-    """
-    if log2_scale == 0:
-        return factors
-    per_mode = log2_scale / len(factors)
-    if per_mode == int(per_mode):
-        return [np.ldexp(f, int(per_mode)) for f in factors]
-    return [f * np.exp2(per_mode) for f in factors]
-
-
-def relative_change(current: Array, previous: Array) -> float:
-    """``||current - previous|| / ||current||`` (0 when both are zero)."""
-    scale = float(np.linalg.norm(current))
-    diff = float(np.linalg.norm(current - previous))
-    return diff / scale if scale > 0 else diff
-
-
-def factor_norms_sq(factors: list[Array]) -> Array:
-    """Ridge penalty ``sum_d ||W^(d)||_F^2`` of each group: (G,)."""
-    return sum(np.sum(np.square(f), axis=(1, 2)) for f in factors)
 
 
 def ridge_block(
@@ -273,46 +218,6 @@ def init_factors(cross: Array, rank: int, rng: np.random.Generator) -> list[Arra
                 f[j, :keep] = u[:, :keep].T
         out.append(f)
     return out
-
-
-def rebalance(factors: list[Array]) -> list[Array]:
-    """Equalise the norms of each rank-one term across the modes.
-
-    The tensor is unchanged and, by the AM-GM inequality, ``sum_d ||W^(d)||^2``
-    can only fall, so it is a free descent step on every penalised objective.
-    Without it ALS creeps along the scaling indeterminacy for hundreds of sweeps.
-    """
-    if len(factors) < 2:
-        return factors
-    if len(factors) == 2:
-        return _balance_matrix(factors)
-    norms = np.stack([np.linalg.norm(f, axis=2) for f in factors])  # (D, G, R)
-    alive = np.all(norms > 0, axis=0)
-    safe = np.where(norms > 0, norms, 1.0)
-    target = np.exp(np.mean(np.log(safe), axis=0))
-    for d, f in enumerate(factors):
-        scale = np.where(alive, target / safe[d], 0.0)
-        factors[d] = f * scale[:, :, None]
-    return factors
-
-
-def _balance_matrix(factors: list[Array]) -> list[Array]:
-    """Order 2: the factorisation W = A B^T with the least ``||A||^2 + ||B||^2``
-    (which is 2 ||W||_*), from the SVD of W computed through QR of A and B."""
-    a = np.swapaxes(factors[0], 1, 2)  # (G, I_0, R)
-    b = np.swapaxes(factors[1], 1, 2)
-    qa, ra = np.linalg.qr(a)
-    qb, rb = np.linalg.qr(b)
-    u, s, vt = np.linalg.svd(np.matmul(ra, np.swapaxes(rb, 1, 2)), full_matrices=False)
-    root = np.sqrt(s)[:, None, :]
-    new_a = np.matmul(qa, u) * root
-    new_b = np.matmul(qb, np.swapaxes(vt, 1, 2)) * root
-    rank = a.shape[2]
-    for d, new in enumerate((new_a, new_b)):
-        out = np.zeros_like(factors[d])
-        out[:, : new.shape[2], :] = np.swapaxes(new, 1, 2)[:, :rank]
-        factors[d] = out
-    return factors
 
 
 class Moments:
