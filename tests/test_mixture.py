@@ -255,7 +255,7 @@ def test_moment_and_direct_paths_agree(rng, monkeypatch, shape):
     X, Y, side, _ = two_expert_data(rng, n=150, shape=shape, outputs=2, noise=0.2)
     fits = {}
     # the same number of start sweeps on both paths (the direct path saves them)
-    monkeypatch.setattr(tme.mixture, "_START_SWEEPS_DIRECT", 50)
+    monkeypatch.setattr(tme.em, "_START_SWEEPS_DIRECT", 50)
     for flag in (True, False):
         monkeypatch.setattr(tme.blocks, "use_moments", lambda *a, flag=flag: flag)
         kw = dict(n_experts=2, expert_rank=2, gate_rank=1, tol=0.0, random_state=0)

@@ -15,30 +15,24 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import log_softmax, logsumexp, softmax
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_array, check_random_state
 
-from . import algebra, blocks, validation
+from . import algebra, validation
+from .em import (
+    COLLAPSE_MASS,
+    EMProblem,
+    EMState,
+    initial_responsibilities,
+    log_gaussians,
+    output_scale,
+)
 from .exceptions import CollapsedExpertWarning
 from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
-from .logistic import fit_softmax_factors, start_factors
-from .ridge import fit_ridge_factors
 
 __all__ = ["TensorMixtureOfExperts"]
 
 _INITS = ("auto", "labels", "kmeans", "random")
-#: ALS sweeps of the experts in the first M-step (from the initial responsibilities):
-#: free once the moments are built, a pass over the data each in the direct form.
-_START_SWEEPS_MOMENTS = 50
-_START_SWEEPS_DIRECT = 10
-#: Gate sweeps, and L-BFGS iterations per block, in the first M-step.
-_START_GATE_SWEEPS = 5
-_START_GATE_MAXITER = 50
-#: L-BFGS iterations per gate block in each EM iteration (warm-started).
-_GATE_BLOCK_MAXITER = 10
-#: Responsibility mass (in samples) below which an expert counts as collapsed.
-_COLLAPSE_MASS = 1.0
 
 
 class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
@@ -255,7 +249,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         X2, Y = np.ldexp(X2, -ex), np.ldexp(Y, -ey)
         mean = X2.mean(axis=0)
         Xc = X2 - mean
-        problem = _Problem(
+        problem = EMProblem(
             Xc=Xc,
             unfolded=algebra.unfoldings(Xc, shape),
             Y=Y,
@@ -266,16 +260,16 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             expert_alpha=validation.rescaled_penalty(
                 expert_alpha, ey - ex, len(shape), 2 * ey
             ),
-            eps=reg * n * _output_scale(Y),
+            eps=reg * n * output_scale(Y),
             # each density of y is 2**(-J ey) times that of the fitted outputs
             log_offset=-n * Y.shape[1] * ey * np.log(2.0),
         )
         rs = check_random_state(self.random_state)
         starts = 1 if init == "labels" else n_init
-        best: _State | None = None
+        best: EMState | None = None
         for start in range(starts):
             rng = np.random.default_rng(rs.randint(2**31 - 1))
-            resp = _initial_responsibilities(init, k, Y, labels, rng)
+            resp = initial_responsibilities(init, k, Y, labels, rng)
             state = problem.start(resp, rng)
             state.init_used = (
                 init if starts == 1 else f"{init} (start {start + 1} of {starts})"
@@ -320,7 +314,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         if best.collapsed:
             warnings.warn(
                 f"expert(s) {sorted(best.collapsed)} received less than "
-                f"{_COLLAPSE_MASS} sample of responsibility during EM; they were "
+                f"{COLLAPSE_MASS} sample of responsibility during EM; they were "
                 "kept (weights shrunk by the penalty, covariance widened).",
                 CollapsedExpertWarning,
                 stacklevel=3,  # past the single_blas_thread wrapper
@@ -504,7 +498,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 + f" for {n} samples and {j} outputs; found {Y.shape}"
             )
         with validation.overflow_checked():
-            log_comp = _log_gaussians(
+            log_comp = log_gaussians(
                 Y.reshape(n, j), mu.transpose(1, 0, 2), self.covariances_
             )
             per_sample = logsumexp(log_gate + log_comp, axis=1)
@@ -546,317 +540,3 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
 
 # ---------------------------------------------------------------------- EM engine
-
-
-def _output_scale(Y: NDArray) -> float:
-    scale = float(np.mean(np.var(Y, axis=0)))
-    return scale if scale > 0 else 1.0
-
-
-def _initial_responsibilities(
-    init: str, k: int, Y: NDArray, labels: NDArray | None, rng: np.random.Generator
-) -> NDArray:
-    n = Y.shape[0]
-    if init == "labels":
-        assert labels is not None
-        return np.eye(k)[labels]
-    if init == "random" or k == 1:
-        return rng.dirichlet(np.ones(k), size=n)
-    std = Y.std(axis=0)
-    Z = (Y - Y.mean(axis=0)) / np.where(std > 0, std, 1.0)
-    with warnings.catch_warnings():
-        # Fewer distinct outputs than experts: k-means says so, EM copes.
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        km = KMeans(n_clusters=k, n_init=1, random_state=int(rng.integers(2**31 - 1)))
-        assign = km.fit_predict(Z)
-    # A little smoothing keeps every expert alive in the first M-step.
-    return 0.9 * np.eye(k)[assign] + 0.1 / k
-
-
-def _log_gaussians(Y: NDArray, mu: NDArray, cov: NDArray) -> NDArray:
-    """log N(y_n | mu_kn, Sigma_k) for all n, k: (n, K). ``mu`` is (K, n, J)."""
-    k, n, j = mu.shape
-    out = np.empty((n, k))
-    for e in range(k):
-        chol = np.linalg.cholesky(cov[e])
-        r = np.linalg.solve(chol, (Y - mu[e]).T)
-        out[:, e] = -0.5 * (
-            np.sum(r * r, axis=0)
-            + 2.0 * np.sum(np.log(np.diag(chol)))
-            + j * np.log(2.0 * np.pi)
-        )
-    return out
-
-
-class _State:
-    """Parameters of one EM run, in the model file's layout."""
-
-    def __init__(self) -> None:
-        self.gate_factors: list[NDArray] = []
-        self.gate_bias = np.zeros(0)
-        self.expert_factors: list[list[NDArray]] = []
-        self.expert_bias = np.zeros((0, 0))
-        self.cov = np.zeros((0, 0, 0))
-        self.mu = np.zeros((0, 0, 0))  # (K, n, J) expert means on the training set
-        self.gate_logits = np.zeros((0, 0))  # (n, K) on the training set
-        self.history: list[float] = []
-        self.converged = False
-        self.collapsed: set[int] = set()
-        self.init_used = ""
-
-
-class _Problem:
-    """Training data and settings shared by the starts of one fit."""
-
-    def __init__(
-        self,
-        Xc: NDArray,
-        unfolded: list[NDArray],
-        Y: NDArray,
-        shape: tuple[int, ...],
-        gate_rank: int,
-        ranks: list[int],
-        gate_alpha: float,
-        expert_alpha: float,
-        eps: float,
-        log_offset: float = 0.0,
-    ) -> None:
-        self.Xc, self.unfolded, self.Y, self.shape = Xc, unfolded, Y, shape
-        self.gate_rank, self.ranks = gate_rank, ranks
-        self.gate_alpha, self.expert_alpha, self.eps = gate_alpha, expert_alpha, eps
-        # added to every penalised log-likelihood: it is then in the caller's units
-        # when Y was rescaled, as are the history and the stopping rule
-        self.log_offset = log_offset
-        self.n, self.j = Y.shape
-        self.k = len(ranks)
-        # Experts of equal rank are updated together, as one batch.
-        self.groups = [
-            [e for e in range(self.k) if ranks[e] == r] for r in sorted(set(ranks))
-        ]
-        self.use_moments = blocks.use_moments(shape, max(ranks), self.j)
-
-    # The first M-step: experts and gate fitted to the initial responsibilities.
-    def start(self, resp: NDArray, rng: np.random.Generator) -> _State:
-        s = _State()
-        ones = np.ones(self.n)
-        s.gate_factors, s.gate_bias = start_factors(
-            self.Xc, resp, ones, self.shape, self.gate_rank, rng
-        )
-        s.gate_factors, s.gate_bias, *_ = fit_softmax_factors(
-            self.unfolded,
-            resp,
-            ones,
-            s.gate_factors,
-            s.gate_bias,
-            self.gate_alpha,
-            _START_GATE_SWEEPS,
-            1e-6,
-            _START_GATE_MAXITER,
-        )
-        s.expert_factors = [[] for _ in range(self.k)]
-        s.expert_bias = np.zeros((self.k, self.j))
-        moments = (
-            blocks.Moments(self.Xc, self.Y, resp.T, self.shape)
-            if self.use_moments
-            else None
-        )
-        for group in self.groups:
-            # every (expert, output) pair of the group is one weighted CP ridge
-            w = np.repeat(resp[:, group].T, self.j, axis=0)  # (G * J, n)
-            targets = np.tile(self.Y.T, (len(group), 1))
-            factors = blocks.cross_moment_start(
-                self.Xc, targets, w, self.shape, self.ranks[group[0]], rng
-            )
-            factors, bias, _, _ = fit_ridge_factors(
-                self.unfolded,
-                targets,
-                w,
-                factors,
-                self.expert_alpha,
-                _START_SWEEPS_MOMENTS if moments is not None else _START_SWEEPS_DIRECT,
-                1e-6,
-                moments=moments,
-                moment_sets=np.repeat(np.asarray(group), self.j),
-            )
-            for i, e in enumerate(group):
-                rows = slice(i * self.j, (i + 1) * self.j)
-                s.expert_factors[e] = [f[rows].copy() for f in factors]
-                s.expert_bias[e] = bias[rows]
-        s.cov = np.stack([np.eye(self.j)] * self.k)
-        self._forward(s)
-        self._update_covariances(s, resp, moments)
-        return s
-
-    def run_em(self, s: _State, max_iter: int, tol: float, verbose: int) -> None:
-        resp, value = self._e_step(s)
-        s.history = [value]
-        for it in range(1, max_iter + 1):
-            self._m_step(s, resp)
-            resp, value = self._e_step(s)
-            s.history.append(value)
-            if verbose:
-                print(f"EM iteration {it}: penalised log-likelihood {value:.6f}")
-            if value - s.history[-2] <= tol * abs(value):
-                s.converged = True
-                return
-
-    def _forward(self, s: _State) -> None:
-        """Gate logits and expert means on the training set, in one GEMM."""
-        dense = np.concatenate(
-            [algebra.dense_weights(s.gate_factors)]
-            + [algebra.dense_weights(f) for f in s.expert_factors]
-        )
-        out = self.Xc @ dense.T
-        s.gate_logits = out[:, : self.k] + s.gate_bias
-        s.mu = out[:, self.k :].reshape(self.n, self.k, self.j).transpose(1, 0, 2)
-        s.mu = s.mu + s.expert_bias[:, None, :]
-
-    def _e_step(self, s: _State) -> tuple[NDArray, float]:
-        log_gate = log_softmax(s.gate_logits, axis=1)
-        log_joint = log_gate + _log_gaussians(self.Y, s.mu, s.cov)
-        log_norm = logsumexp(log_joint, axis=1)
-        resp = np.exp(log_joint - log_norm[:, None])
-        return resp, float(np.sum(log_norm)) - self._penalty(s) + self.log_offset
-
-    def _penalty(self, s: _State) -> float:
-        gate = self.gate_alpha * float(np.sum(algebra.factor_norms_sq(s.gate_factors)))
-        experts = 0.0
-        for e in range(self.k):
-            prec = np.linalg.inv(s.cov[e])
-            norms = algebra.factor_norms_sq(s.expert_factors[e])  # (J,)
-            experts += 0.5 * self.expert_alpha * float(np.diag(prec) @ norms)
-            experts += 0.5 * self.eps * float(np.trace(prec))
-        return gate + experts
-
-    def _m_step(self, s: _State, resp: NDArray) -> None:
-        """One sweep over the modes. Per mode, one pass over the data gives the
-        features of the gate and (direct form) of every expert and output; the
-        gate block, then the expert blocks, are updated from them."""
-        ones = np.ones(self.n)
-        mass = resp.sum(axis=0)
-        s.collapsed.update(int(e) for e in np.flatnonzero(mass < _COLLAPSE_MASS))
-        prec = np.linalg.inv(s.cov)  # (K, J, J)
-        # ratio[k, j, l] = S_jl / S_jj off the diagonal: the precision correction
-        # of the targets in eq. (E)
-        ratio = prec / np.diagonal(prec, axis1=1, axis2=2)[:, :, None]
-        ratio[:, np.arange(self.j), np.arange(self.j)] = 0.0
-        moments = None
-        if self.use_moments:
-            moments = blocks.Moments(self.Xc, self.Y, resp.T, self.shape)
-        for d in range(len(self.shape)):
-            sets = [s.gate_factors]
-            if moments is None:
-                sets += [self._stacked(s, group) for group in self.groups]
-            feats = blocks.block_features_many(self.unfolded[d], sets, d)
-            z = feats[0]
-            coef = np.swapaxes(s.gate_factors[d], 1, 2).reshape(self.k, -1)
-            coef, s.gate_bias, _, _ = blocks.softmax_block(
-                z,
-                coef,
-                s.gate_bias,
-                resp,
-                ones,
-                self.gate_alpha,
-                _GATE_BLOCK_MAXITER,
-                1e-6,
-            )
-            s.gate_factors[d] = np.swapaxes(
-                coef.reshape(self.k, -1, self.gate_rank), 1, 2
-            ).copy()
-            s.gate_logits = np.matmul(z, coef[:, :, None])[:, :, 0].T + s.gate_bias
-            for i, group in enumerate(self.groups):
-                if moments is None:
-                    self._expert_block_direct(s, resp, ratio, group, d, feats[1 + i])
-                else:
-                    self._expert_block_moments(s, moments, ratio, group, d)
-        algebra.rebalance(s.gate_factors)  # same gate, smaller penalty
-        for factors in s.expert_factors:
-            algebra.rebalance(factors)  # same means, smaller penalty
-        if moments is not None:
-            self._forward(s)
-        self._update_covariances(s, resp, moments)
-
-    def _stacked(self, s: _State, group: list[int]) -> list[NDArray]:
-        """Factors of every (expert, output) pair of ``group``: (G * J, R, I_d)."""
-        return [
-            np.concatenate([s.expert_factors[e][m] for e in group])
-            for m in range(len(self.shape))
-        ]
-
-    def _store(
-        self, s: _State, group: list[int], j: int, d: int, coef: NDArray, bias: NDArray
-    ) -> None:
-        rank = self.ranks[group[0]]
-        new = np.swapaxes(coef.reshape(len(group), -1, rank), 1, 2)
-        for i, e in enumerate(group):
-            s.expert_factors[e][d][j] = new[i]
-            s.expert_bias[e, j] = bias[i]
-
-    def _expert_block_direct(
-        self,
-        s: _State,
-        resp: NDArray,
-        ratio: NDArray,
-        group: list[int],
-        d: int,
-        z_all: NDArray,
-    ) -> None:
-        """Exact update of mode d of every output for the experts in ``group``: a
-        weighted ridge on targets corrected for the other outputs through the
-        precision (docs/equations.md, eq. (E)). Outputs in turn (Gauss-Seidel)."""
-        g = np.asarray(group)
-        # z_all holds the mode-d features of every (expert, output) pair: output
-        # j's mode-d features do not depend on any output's mode-d factor
-        for j in range(self.j):
-            rows = np.arange(len(group)) * self.j + j
-            z = z_all[rows]
-            resid = self.Y[None] - s.mu[g]  # (G, n, J)
-            target = self.Y[:, j][None] + np.einsum("gnl,gl->gn", resid, ratio[g, j])
-            coef, bias = blocks.ridge_block(z, resp[:, g].T, target, self.expert_alpha)
-            self._store(s, group, j, d, coef, bias)
-            s.mu[g, :, j] = np.matmul(z, coef[:, :, None])[:, :, 0] + bias[:, None]
-
-    def _expert_block_moments(
-        self,
-        s: _State,
-        moments: blocks.Moments,
-        ratio: NDArray,
-        group: list[int],
-        d: int,
-    ) -> None:
-        """Eq. (E) from the responsibility-weighted moments: no pass over the data."""
-        g = np.asarray(group)
-        dense = np.stack([algebra.dense_weights(s.expert_factors[e]) for e in group])
-        for j in range(self.j):
-            a = ratio[g, j]  # (G, J)
-            u = a.copy()
-            u[:, j] = 1.0
-            v = np.einsum("gl,glp->gp", a, dense)
-            c = -np.einsum("gl,gl->g", a, s.expert_bias[g])
-            stacked = [
-                np.stack([s.expert_factors[e][m][j] for e in group])
-                for m in range(len(self.shape))
-            ]
-            coef, bias, _ = moments.ridge_block(
-                g, stacked, d, u, v, c, self.expert_alpha
-            )
-            self._store(s, group, j, d, coef, bias)
-            for i, e in enumerate(group):
-                dense[i, j] = algebra.dense_weights(
-                    [f[j : j + 1] for f in s.expert_factors[e]]
-                )[0]
-
-    def _update_covariances(
-        self, s: _State, resp: NDArray, moments: blocks.Moments | None
-    ) -> None:
-        mass = np.maximum(resp.sum(axis=0), 1e-12 * self.n)
-        for e in range(self.k):
-            if moments is not None:
-                dense = algebra.dense_weights(s.expert_factors[e])
-                scatter = moments.residual_scatter(e, dense, s.expert_bias[e])
-            else:
-                r = self.Y - s.mu[e]
-                scatter = (r * resp[:, e : e + 1]).T @ r
-            norms = algebra.factor_norms_sq(s.expert_factors[e])
-            cov = scatter + np.diag(self.expert_alpha * norms + self.eps)
-            s.cov[e] = 0.5 * (cov + cov.T) / mass[e]
