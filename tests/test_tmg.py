@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import doctest
+import importlib
 import json
+import pkgutil
 from pathlib import Path
 
 import numpy as np
@@ -50,11 +52,18 @@ def _peak_taxel(recording: Recording, m: int) -> tuple[int, int]:
 # ------------------------------------------------------------------ docstrings
 
 
-@pytest.mark.parametrize("module", [tmg, recordings])
-def test_docstring_examples_run(module: object) -> None:
-    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
-    assert result.attempted >= 5
-    assert result.failed == 0
+def test_docstring_examples_run() -> None:
+    modules = [
+        importlib.import_module(f"{tmg.__name__}.{info.name}")
+        for info in pkgutil.iter_modules(tmg.__path__)
+    ]
+    results = [
+        doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        for module in [*modules, recordings]
+    ]
+    assert sum(r.failed for r in results) == 0
+    assert results[-1].attempted >= 5  # recordings
+    assert sum(r.attempted for r in results[:-1]) >= 65  # the tmg package
 
 
 # ------------------------------------------------------------------ simulator
@@ -141,7 +150,7 @@ def test_participants_differ() -> None:
 
 
 def test_bumps_wrap_around_the_forearm() -> None:
-    bump = tmg._bumps(np.array([[3.0, 39.5]]), np.array([2.0]))[0]
+    bump = tmg.torus_bumps(np.array([[3.0, 39.5]]), np.array([2.0]))[0]
     # Columns 39 and 0 are equally close to the centre 39.5.
     np.testing.assert_allclose(bump[:, 39], bump[:, 0])
     assert bump[3, 0] > 0.9 and bump[3, 20] < 1e-6

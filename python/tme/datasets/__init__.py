@@ -1,18 +1,5 @@
-"""Data sets: synthetic generators and the loader of recorded sessions.
-
-:mod:`tme.datasets.shapes`
-    Binary 2-D shape images (cross, T-shape, disk, square, triangle) and the
-    generator of the 2-D shapes experiment of the TME paper
-    (:func:`make_tme_data`).
-:mod:`tme.datasets.tmg`
-    A simulator of the 8 x 40 tactile bracelet for virtual participants following
-    the paper's stimulus protocols (offline and teleoperation), the participant's
-    forward model for any activation (:class:`~tme.datasets.tmg.Anatomy`), its
-    preprocessing (1 Hz low-pass, centring) and the train/test split of the paper
-    (docs/data.md).
-:mod:`tme.datasets.recordings`
-    Reading and writing recordings laid out as files (docs/data.md).
-"""
+"""Data sets: the 2-D shape images and their TME generator (:mod:`.shapes`), the
+tactile-myography simulator (:mod:`.tmg`) and recording files (:mod:`.recordings`)."""
 
 from __future__ import annotations
 

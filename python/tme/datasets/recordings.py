@@ -1,34 +1,5 @@
-"""Read and write tactile-myography recordings as plain files, one directory each.
-
-A recording (:class:`tme.datasets.tmg.Recording`) is stored in a directory of its
-own, so a lab can write its data from any tool (spreadsheet, MATLAB, pandas)::
-
-    participant_03/
-        recording.json   {"participant": 3, "rate_hz": 20.0}
-        tmg.csv          time_s, r0c00, r0c01, ..., r7c39   (1 + 320 columns)
-          or tmg.npy     float array of shape (n, 320) or (n, 8, 40)
-        stimulus.csv     time_s, wrist_flexion, ..., little_finger_flexion
-                         (one column per movement, named)
-        phases.csv       time_s, phase, movement
-
-Every CSV file is comma-separated, UTF-8, with one header line followed by one line
-per sample, in time order. ``time_s`` is the sample time in seconds, strictly
-increasing and equal (within 1 microsecond) in every file of the directory. Taxel
-column ``r{i}c{jj}`` is row ``i`` (0..7, along the forearm) and column ``jj``
-(00..39, around the forearm) of a frame; the columns are in C order (row-major),
-which is also the order of the 320 values of a ``tmg.npy`` row. ``stimulus.csv``
-holds the requested activation (in [0, 1]) of each movement, one named column per
-movement (:data:`tme.datasets.tmg.MOVEMENTS` for the offline protocol,
-:data:`tme.datasets.tmg.TELEOP_MOVEMENTS` for the teleoperation one; any distinct
-names are read, and become :attr:`Recording.movements`); ``phases.csv`` the phase
-label (``transition``, ``activation`` or ``relaxation``) and the index (0 .. number of
-movements - 1) of the movement of the current cycle. ``docs/data.md`` describes the
-layout in full.
-
-Files are untrusted input: a bad file raises :class:`ValueError` (or
-:class:`FileNotFoundError` when missing) naming the file, the expected and the
-found value.
-"""
+"""Read and write tactile-myography recordings as plain files, one directory each
+(JSON metadata, CSV or .npy frames, CSV stimulus and phases; docs/data.md)."""
 
 from __future__ import annotations
 
@@ -41,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .tmg import N_ALONG, N_AROUND, PHASES, Recording
+from .tmg import N_ALONG, N_AROUND, N_TAXELS, PHASES, Recording
 
 __all__ = [
     "FRAMES_CSV",
@@ -63,19 +34,20 @@ PHASES_CSV = "phases.csv"
 
 #: Taxel column names of ``tmg.csv``, in C order of the (8, 40) frame.
 TAXEL_COLUMNS = tuple(f"r{i}c{j:02d}" for i in range(N_ALONG) for j in range(N_AROUND))
-_TIME = "time_s"
-_FRAMES_HEADER = (_TIME, *TAXEL_COLUMNS)
-_PHASES_HEADER = (_TIME, "phase", "movement")
+_TIME_COLUMN = "time_s"
+_FRAMES_HEADER = (_TIME_COLUMN, *TAXEL_COLUMNS)
+_PHASES_HEADER = (_TIME_COLUMN, "phase", "movement")
 #: Largest disagreement (s) allowed between the time columns of two files.
 _TIME_TOLERANCE_S = 1e-6
 
 
-def _format_rows(columns: list[list[str]]) -> str:
+def _csv_lines(columns: list[list[str]]) -> str:
+    """CSV lines (no header) of columns of cells."""
     return "".join(",".join(row) + "\n" for row in zip(*columns, strict=True))
 
 
-def _floats(values: NDArray[np.float64]) -> list[str]:
-    # repr gives the shortest string that reads back to the same float.
+def _exact_strings(values: NDArray[np.float64]) -> list[str]:
+    """The shortest strings that read back to the same floats (their repr)."""
     return [repr(v) for v in values.tolist()]
 
 
@@ -120,8 +92,8 @@ def save_recording(
     folder = Path(path)
     folder.mkdir(parents=True, exist_ok=True)
     n = len(recording)
-    times = _floats(recording.timestamps)
-    flat = recording.frames.reshape(n, N_ALONG * N_AROUND)
+    times = _exact_strings(recording.timestamps)
+    flat = recording.frames.reshape(n, N_TAXELS)
 
     meta = {"participant": recording.participant, "rate_hz": recording.rate_hz}
     (folder / META_JSON).write_text(json.dumps(meta) + "\n", encoding="utf-8")
@@ -137,25 +109,27 @@ def save_recording(
         (folder / FRAMES_CSV).unlink(missing_ok=True)
         np.save(folder / FRAMES_NPY, np.ascontiguousarray(flat, dtype=np.float64))
     names = recording.movements
-    stim = [times] + [_floats(recording.stimulus[:, k]) for k in range(len(names))]
+    stim = [times] + [
+        _exact_strings(recording.stimulus[:, k]) for k in range(len(names))
+    ]
     (folder / STIMULUS_CSV).write_text(
-        ",".join((_TIME, *names)) + "\n" + _format_rows(stim), encoding="utf-8"
+        ",".join((_TIME_COLUMN, *names)) + "\n" + _csv_lines(stim), encoding="utf-8"
     )
     labels = [times, recording.phase.tolist(), [str(m) for m in recording.movement]]
     (folder / PHASES_CSV).write_text(
-        ",".join(_PHASES_HEADER) + "\n" + _format_rows(labels), encoding="utf-8"
+        ",".join(_PHASES_HEADER) + "\n" + _csv_lines(labels), encoding="utf-8"
     )
     return folder
 
 
-def _require(file: Path) -> None:
+def _require_file(file: Path) -> None:
     if not file.is_file():
         raise FileNotFoundError(f"{file}: recording file not found")
 
 
 def _read_rows(file: Path, header: tuple[str, ...]) -> list[list[str]]:
     """Rows (as strings) of a CSV file whose header must equal ``header``."""
-    _require(file)
+    _require_file(file)
     with file.open(newline="", encoding="utf-8") as handle:
         rows = list(csv.reader(handle))
     if not rows:
@@ -186,27 +160,27 @@ def _read_rows(file: Path, header: tuple[str, ...]) -> list[list[str]]:
     return body
 
 
-def _stimulus_header(file: Path) -> tuple[str, ...]:
+def _read_stimulus_header(file: Path) -> tuple[str, ...]:
     """The header of ``stimulus.csv``: ``time_s`` and distinct movement names."""
-    _require(file)
+    _require_file(file)
     with file.open(newline="", encoding="utf-8") as handle:
         header = tuple(cell.strip() for cell in next(csv.reader(handle), []))
     if not header:
         raise ValueError(f"{file}: empty file; expected the header time_s,<movements>")
-    if header[0] != _TIME:
+    if header[0] != _TIME_COLUMN:
         raise ValueError(
-            f"{file}: header column 1 should be {_TIME!r}; found {header[0]!r}"
+            f"{file}: header column 1 should be {_TIME_COLUMN!r}; found {header[0]!r}"
         )
     names = header[1:]
     if not names or not all(names) or len(set(names)) != len(names):
         raise ValueError(
-            f"{file}: expected one named column per movement after {_TIME!r}, "
+            f"{file}: expected one named column per movement after {_TIME_COLUMN!r}, "
             f"distinct and non-empty; found {list(names)}"
         )
     return header
 
 
-def _to_float(file: Path, rows: list[list[str]], name: str) -> NDArray[np.float64]:
+def _parse_floats(file: Path, rows: list[list[str]], what: str) -> NDArray[np.float64]:
     """Float array of string rows; non-numbers and non-finite values are errors."""
     try:
         values = np.array(rows, dtype=np.float64)
@@ -217,7 +191,7 @@ def _to_float(file: Path, rows: list[list[str]], name: str) -> NDArray[np.float6
                     float(cell)
                 except ValueError:
                     raise ValueError(
-                        f"{file}: line {line}: expected a number in the {name}, "
+                        f"{file}: line {line}: expected a number in the {what}, "
                         f"found {cell!r}"
                     ) from None
         raise
@@ -227,7 +201,7 @@ def _to_float(file: Path, rows: list[list[str]], name: str) -> NDArray[np.float6
     return values
 
 
-def _check_times(file: Path, times: NDArray[np.float64]) -> None:
+def _check_times_increase(file: Path, times: NDArray[np.float64]) -> None:
     steps = np.diff(times)
     if np.any(steps <= 0):
         i = int(np.flatnonzero(steps <= 0)[0])
@@ -238,7 +212,7 @@ def _check_times(file: Path, times: NDArray[np.float64]) -> None:
 
 
 def _read_meta(file: Path) -> tuple[int, float]:
-    _require(file)
+    _require_file(file)
     try:
         meta = json.loads(file.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
@@ -272,9 +246,9 @@ def _read_frames_npy(file: Path) -> NDArray[np.float64]:
         raise ValueError(f"{file}: expected a numeric .npy array; found {array.dtype}")
     if array.ndim == 3 and array.shape[1:] == (N_ALONG, N_AROUND):
         array = array.reshape(array.shape[0], -1)
-    if array.ndim != 2 or array.shape[1] != N_ALONG * N_AROUND:
+    if array.ndim != 2 or array.shape[1] != N_TAXELS:
         raise ValueError(
-            f"{file}: expected shape (n, {N_ALONG * N_AROUND}) or "
+            f"{file}: expected shape (n, {N_TAXELS}) or "
             f"(n, {N_ALONG}, {N_AROUND}); found {array.shape}"
         )
     if array.shape[0] == 0:
@@ -334,21 +308,20 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
             "found both"
         )
     stim_file = folder / STIMULUS_CSV
-    stim_header = _stimulus_header(stim_file)
+    stim_header = _read_stimulus_header(stim_file)
     movements = stim_header[1:]
-    stim = _to_float(stim_file, _read_rows(stim_file, stim_header), "stimulus")
+    stim = _parse_floats(stim_file, _read_rows(stim_file, stim_header), "stimulus")
     times = stim[:, 0]
-    _check_times(stim_file, times)
-    reference = stim_file
+    _check_times_increase(stim_file, times)
 
     if csv_file.is_file():
-        table = _to_float(csv_file, _read_rows(csv_file, _FRAMES_HEADER), "frames")
+        table = _parse_floats(csv_file, _read_rows(csv_file, _FRAMES_HEADER), "frames")
         frames = table[:, 1:]
-        _check_times(csv_file, table[:, 0])
-        sources = [(csv_file, table[:, 0])]
+        _check_times_increase(csv_file, table[:, 0])
+        timed_files = [(csv_file, table[:, 0])]
     elif npy_file.is_file():
         frames = _read_frames_npy(npy_file)
-        sources = []
+        timed_files = []
     else:
         raise FileNotFoundError(
             f"{csv_file}: recording file not found (nor {FRAMES_NPY})"
@@ -357,22 +330,22 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
 
     phase_file = folder / PHASES_CSV
     phase_rows = _read_rows(phase_file, _PHASES_HEADER)
-    phase_times = _to_float(phase_file, [[row[0]] for row in phase_rows], "time_s")
-    _check_times(phase_file, phase_times[:, 0])
-    sources.append((phase_file, phase_times[:, 0]))
+    phase_times = _parse_floats(phase_file, [[row[0]] for row in phase_rows], "time_s")
+    _check_times_increase(phase_file, phase_times[:, 0])
+    timed_files.append((phase_file, phase_times[:, 0]))
 
     lengths = {stim_file: len(times), frames_file: len(frames)}
     lengths[phase_file] = len(phase_rows)
     if len(set(lengths.values())) > 1:
         found = ", ".join(f"{f.name}: {k}" for f, k in lengths.items())
         raise ValueError(f"{folder}: files must have the same number of rows; {found}")
-    for file, other in sources:
-        gap = np.abs(other - times)
+    for file, file_times in timed_files:
+        gap = np.abs(file_times - times)
         if np.any(gap > _TIME_TOLERANCE_S):
             i = int(np.argmax(gap > _TIME_TOLERANCE_S))
             raise ValueError(
-                f"{file}: line {i + 2}: time_s {float(other[i])!r} disagrees with "
-                f"{reference.name} ({float(times[i])!r})"
+                f"{file}: line {i + 2}: time_s {float(file_times[i])!r} disagrees with "
+                f"{stim_file.name} ({float(times[i])!r})"
             )
 
     phases = [row[1].strip() for row in phase_rows]

@@ -1,38 +1,5 @@
-"""Binary shape images and the data generator of the 2-D shapes experiment.
-
-The TME paper (Jaquier, Haschke, Calinon, arXiv 1902.11104) tests the recovery of
-weight tensors on 64 x 64 inputs: the gate weight is a cross, the two expert weights
-are a disk and a T-shape. :func:`shape_image` draws these images (and a square and a
-triangle of our own) at any size; :func:`make_tme_data` samples a data set from a
-tensor mixture of experts with given gate and expert weights.
-
-Geometry
---------
-All coordinates are **0-based pixel indices** (row, column) of a 64 x 64 image, and a
-range ``a:b`` is a Python slice (``a`` included, ``b`` excluded). These are the
-indices of the authors' public demo script (NoemieJaquier/TME, ``demo_tme.py``),
-which indexes NumPy arrays directly; the numbers quoted for the experiment, e.g.
-"rows 17..45", are these 0-based inclusive indices.
-
-========  ==================================================================
-name      pixels equal to 1 at size 64
-========  ==================================================================
-cross     rows 17:46 x cols 28:35, union rows 28:35 x cols 17:46 (29 x 7 arms)
-t_shape   stem rows 17:46 x cols 28:35, union bar rows 17:24 x cols 14:49
-disk      ``(i - 32)**2 + (j - 32)**2 <= 10.5**2`` (centre 32, radius 10, plus
-          half a pixel, as in the authors' script)
-square    rows 22:43 x cols 22:43 (21 x 21, centred on pixel 32 like the disk;
-          our choice, a rank-1 shape)
-triangle  rows 17:46, ``2 * |j - 32| <= i - 17``: apex at (17, 32), base of 29
-          pixels on row 45 (our choice; its rank grows with the size)
-========  ==================================================================
-
-For another ``size`` every coordinate ``v`` above (slice bounds, centres, radius,
-apex, top and bottom rows) becomes ``round(v * size / 64)`` with Python's
-:func:`round` (halves to even), again as in the authors' script, so their images are
-reproduced at every size; a rectangle that would become empty keeps one pixel of
-width. The triangle keeps its slope of one column per two rows.
-"""
+"""Binary shape images (cross, T-shape, disk, square, triangle) at any size, and the
+data generator of the 2-D shapes experiment of the TME paper (docs/data.md)."""
 
 from __future__ import annotations
 
@@ -41,17 +8,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .checks import is_integer
+from .seeding import as_generator
+
 __all__ = ["SHAPES", "make_tme_data", "shape_image"]
 
 #: Names accepted by :func:`shape_image`.
 SHAPES = ("cross", "t_shape", "disk", "square", "triangle")
 
-#: Reference image size of the coordinates in the module docstring.
+#: Image size of the reference coordinates (docs/data.md, shape images).
 _REFERENCE_SIZE = 64
 #: Smallest image size whose shapes keep their topology.
 _MIN_SIZE = 8
-#: Candidate samples held in memory at once by make_tme_data (float64 entries).
-_BATCH_ENTRIES = 2**23
+#: Largest batch of candidate samples of make_tme_data, in float64 entries.
+_MAX_BATCH_ENTRIES = 2**23
 #: make_tme_data gives up after this many candidates per requested sample.
 _MAX_CANDIDATES_PER_SAMPLE = 1000
 
@@ -75,8 +45,7 @@ def shape_image(name: str, size: int = 64) -> NDArray[np.float64]:
     Parameters
     ----------
     name : {"cross", "t_shape", "disk", "square", "triangle"}
-        The shape; the geometry is given in the module docstring
-        (:mod:`tme.datasets.shapes`).
+        The shape; its geometry is given in docs/data.md (shape images).
     size : int, default=64
         Side of the square image, at least 8. Coordinates scale linearly with
         ``size`` (``round(v * size / 64)``).
@@ -113,11 +82,7 @@ def shape_image(name: str, size: int = 64) -> NDArray[np.float64]:
     """
     if name not in SHAPES:
         raise ValueError(f"name must be one of {SHAPES}; found {name!r}")
-    if (
-        isinstance(size, bool)
-        or not isinstance(size, (int, np.integer))
-        or size < _MIN_SIZE
-    ):
+    if not is_integer(size) or size < _MIN_SIZE:
         raise ValueError(f"size must be an integer >= {_MIN_SIZE}; found {size!r}")
     size = int(size)
     image = np.zeros((size, size))
@@ -142,12 +107,6 @@ def shape_image(name: str, size: int = 64) -> NDArray[np.float64]:
         inside = 2 * np.abs(i[None, :] - centre) <= i[:, None] - top
         image[rows[:, None] & inside] = 1.0
     return image
-
-
-def _as_generator(random_state: Any) -> np.random.Generator:
-    if isinstance(random_state, np.random.RandomState):
-        return np.random.default_rng(random_state.randint(2**31 - 1))
-    return np.random.default_rng(random_state)
 
 
 def make_tme_data(
@@ -256,57 +215,53 @@ def make_tme_data(
         )
     if not (np.all(np.isfinite(W)) and np.all(np.isfinite(V))):
         raise ValueError("gate_weights and expert_weights must be finite")
-    if (
-        isinstance(n_per_expert, bool)
-        or not isinstance(n_per_expert, (int, np.integer))
-        or n_per_expert < 1
-    ):
+    if not is_integer(n_per_expert) or n_per_expert < 1:
         raise ValueError(
             f"n_per_expert must be an integer >= 1; found {n_per_expert!r}"
         )
     if isinstance(noise, bool) or not np.isfinite(noise) or noise < 0:
         raise ValueError(f"noise must be a finite number >= 0; found {noise!r}")
     n_per_expert = int(n_per_expert)
-    rng = _as_generator(random_state)
+    rng = as_generator(random_state)
 
     p = int(np.prod(shape))
     v_flat = V.reshape(k, p).T  # (P, K)
     w_flat = W.reshape(k, p).T
     n_total = k * n_per_expert
-    max_rows = max(64, _BATCH_ENTRIES // p)
+    max_rows = max(64, _MAX_BATCH_ENTRIES // p)
     budget = _MAX_CANDIDATES_PER_SAMPLE * n_total
-    have = np.zeros(k, dtype=np.int64)
-    seen = np.zeros(k, dtype=np.int64)  # candidates per class, kept or not
-    drawn = 0
-    xs, ys, ls = [], [], []
-    while np.any(have < n_per_expert):
-        if drawn >= budget:
-            short = np.flatnonzero(have < n_per_expert)
+    n_kept = np.zeros(k, dtype=np.int64)  # samples kept per expert
+    n_assigned = np.zeros(k, dtype=np.int64)  # candidates per expert, kept or not
+    n_drawn = 0
+    x_chunks, y_chunks, label_chunks = [], [], []
+    while np.any(n_kept < n_per_expert):
+        if n_drawn >= budget:
+            short = np.flatnonzero(n_kept < n_per_expert)
             raise ValueError(
                 f"the gate selects expert(s) {short.tolist()} too rarely: "
-                f"{have[short].tolist()} of {n_per_expert} samples after {drawn} "
+                f"{n_kept[short].tolist()} of {n_per_expert} samples after {n_drawn} "
                 "candidates"
             )
         # Enough rows to fill the rarest missing class at its observed rate
         # (add-one smoothing), 25 % margin; deterministic given the seed.
-        rate = (seen + 1) / (drawn + k)
-        missing = have < n_per_expert
-        want = np.max((n_per_expert - have[missing]) / rate[missing])
-        rows = int(min(max_rows, budget - drawn, max(64, np.ceil(1.25 * want))))
-        Xb = rng.standard_normal((rows, p))
-        lab = np.argmax(Xb @ v_flat, axis=1)
-        onehot = lab[:, None] == np.arange(k)
+        rate = (n_assigned + 1) / (n_drawn + k)
+        missing = n_kept < n_per_expert
+        want = np.max((n_per_expert - n_kept[missing]) / rate[missing])
+        rows = int(min(max_rows, budget - n_drawn, max(64, np.ceil(1.25 * want))))
+        candidates = rng.standard_normal((rows, p))
+        label = np.argmax(candidates @ v_flat, axis=1)
+        onehot = label[:, None] == np.arange(k)
         # Position of each candidate among the samples of its class so far.
-        position = have[lab] + np.cumsum(onehot, axis=0)[np.arange(rows), lab] - 1
+        position = n_kept[label] + np.cumsum(onehot, axis=0)[np.arange(rows), label] - 1
         keep = position < n_per_expert
-        xs.append(Xb[keep])
-        ls.append(lab[keep])
-        ys.append(np.einsum("np,np->n", Xb[keep], w_flat.T[lab[keep]]))
-        have += np.count_nonzero(onehot & keep[:, None], axis=0)
-        seen += np.count_nonzero(onehot, axis=0)
-        drawn += rows
-    X = np.concatenate(xs).reshape(n_total, *shape)
-    labels = np.concatenate(ls).astype(np.int64)
-    clean = np.concatenate(ys)
+        x_chunks.append(candidates[keep])
+        label_chunks.append(label[keep])
+        y_chunks.append(np.einsum("np,np->n", candidates[keep], w_flat.T[label[keep]]))
+        n_kept += np.count_nonzero(onehot & keep[:, None], axis=0)
+        n_assigned += np.count_nonzero(onehot, axis=0)
+        n_drawn += rows
+    X = np.concatenate(x_chunks).reshape(n_total, *shape)
+    labels = np.concatenate(label_chunks).astype(np.int64)
+    clean = np.concatenate(y_chunks)
     y = clean + float(noise) * float(np.std(clean)) * rng.standard_normal(n_total)
     return X, y, labels

@@ -1,0 +1,66 @@
+"""Simulated tactile myography (TMG): virtual participants wearing the paper's
+320-taxel bracelet, its stimulus protocols and preprocessing (docs/data.md)."""
+
+from __future__ import annotations
+
+from ..seeding import participant_rng
+from .anatomy import Anatomy
+from .bracelet import ADC_MAX, N_ALONG, N_AROUND, N_TAXELS, torus_bumps
+from .movements import MOVEMENTS, NOMINAL_CENTRES, TELEOP_MOVEMENTS
+from .parameters import TMGParameters
+from .preprocessing import lowpass, preprocess, train_test_split
+from .protocol import (
+    ACTIVATION_S,
+    CYCLE_S,
+    N_REPETITIONS,
+    OFFLINE_PROTOCOL,
+    PHASES,
+    RELAXATION_S,
+    TELEOP_PROTOCOL,
+    TRANSITION_S,
+    Protocol,
+    cycle_profile,
+)
+from .recording import Recording
+from .simulate import (
+    participant_activation,
+    simulate_participant,
+    simulate_recording,
+    simulate_study,
+)
+
+__all__ = [
+    "ACTIVATION_S",
+    "ADC_MAX",
+    "CYCLE_S",
+    "MOVEMENTS",
+    "NOMINAL_CENTRES",
+    "N_ALONG",
+    "N_AROUND",
+    "N_REPETITIONS",
+    "N_TAXELS",
+    "OFFLINE_PROTOCOL",
+    "PHASES",
+    "RELAXATION_S",
+    "TELEOP_MOVEMENTS",
+    "TELEOP_PROTOCOL",
+    "TRANSITION_S",
+    "Anatomy",
+    "Protocol",
+    "Recording",
+    "TMGParameters",
+    "cycle_profile",
+    "lowpass",
+    "participant_activation",
+    "participant_rng",
+    "preprocess",
+    "simulate_participant",
+    "simulate_recording",
+    "simulate_study",
+    "torus_bumps",
+    "train_test_split",
+]
+
+# The former private names, for tests/test_teleop.py until it uses the public ones.
+_rng = participant_rng
+_bumps = torus_bumps
