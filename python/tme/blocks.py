@@ -271,22 +271,26 @@ class Moments:
 
     def ridge_block(
         self,
-        which: Array,
+        moment_set: Array,
         factors: list[Array],
         mode: int,
-        u: Array,
-        v: Array | None,
-        c: Array | None,
+        *,
+        output_mix: Array,
+        input_offset: Array | None,
+        target_offset: Array | None,
         alpha: float,
     ) -> tuple[Array, Array, Array]:
         """Exact weighted ridge block of (B) for G groups, from the moments.
 
-        Group g uses moment set ``which[g]`` and the target ``t = Y u_g - Xc v_g +
-        c_g`` (u: (G, J), v: (G, P) in natural order or None, c: (G,) or None), a
-        form that covers both a plain output and the precision-corrected target of
+        Group g uses the moments of set ``moment_set[g]`` and the target
+        ``t = Y output_mix_g - Xc input_offset_g + target_offset_g``
+        (``output_mix``: (G, J); ``input_offset``: (G, P) in natural order, or
+        None; ``target_offset``: (G,) or None), a form that covers both a plain
+        output (a one-hot ``output_mix``) and the precision-corrected target of
         the TME expert step (E). Returns (coef (G, F), intercept (G,), weighted sum
         of squared residuals (G,)).
         """
+        which, u, v, c = moment_set, output_mix, input_offset, target_offset
         i_d = self.shape[mode]
         kr = other_modes_khatri_rao(factors, mode)  # (G, Q, R)
         g, q, r = kr.shape

@@ -337,7 +337,13 @@ class EMProblem:
                 for m in range(len(self.shape))
             ]
             coef, bias, _ = moments.ridge_block(
-                g, stacked, d, u, v, c, self.expert_alpha
+                g,
+                stacked,
+                d,
+                output_mix=u,
+                input_offset=v,
+                target_offset=c,
+                alpha=self.expert_alpha,
             )
             self._store(s, group, j, d, coef, bias)
             for i, e in enumerate(group):

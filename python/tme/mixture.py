@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import warnings
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,7 +30,22 @@ from .em import (
 from .exceptions import CollapsedExpertWarning
 from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
 
-__all__ = ["TensorMixtureOfExperts"]
+__all__ = ["MixtureParams", "TensorMixtureOfExperts"]
+
+
+class MixtureParams(NamedTuple):
+    """The checked parameters of one :meth:`TensorMixtureOfExperts.fit`."""
+
+    n_experts: int
+    gate_rank: int
+    expert_ranks: list[int]
+    gate_alpha: float
+    expert_alpha: float
+    max_iter: int
+    tol: float
+    n_init: int
+    reg_covar: float
+
 
 _INITS = ("auto", "labels", "kmeans", "random")
 
@@ -182,21 +197,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         -------
         self : TensorMixtureOfExperts
         """
-        k = validation.check_int("n_experts", self.n_experts, 1)
-        gate_rank = validation.check_rank("gate_rank", self.gate_rank)[0]
-        ranks = validation.check_rank("expert_rank", self.expert_rank, k)
-        gate_alpha = validation.check_float(
-            "gate_alpha", self.gate_alpha, 0.0, strict=False
+        (k, gate_rank, ranks, gate_alpha, expert_alpha, max_iter, tol, n_init, reg) = (
+            self._checked_params()
         )
-        expert_alpha = validation.check_float(
-            "expert_alpha", self.expert_alpha, 0.0, strict=False
-        )
-        max_iter = validation.check_int("max_iter", self.max_iter, 1)
-        tol = validation.check_float("tol", self.tol, 0.0, strict=False)
-        n_init = validation.check_int("n_init", self.n_init, 1)
-        reg = validation.check_float("reg_covar", self.reg_covar, 0.0, strict=True)
-        if self.init not in _INITS:
-            raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
         X2, y = validation.validate_X(
             self, X, fit=True, y=y, multi_output=True, y_numeric=True
         )
@@ -320,6 +323,30 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 stacklevel=3,  # past the single_blas_thread wrapper
             )
         return self
+
+    def _checked_params(self) -> MixtureParams:
+        """The constructor's parameters, each checked with a clear ValueError."""
+        k = validation.check_int("n_experts", self.n_experts, 1)
+        params = MixtureParams(
+            n_experts=k,
+            gate_rank=validation.check_rank("gate_rank", self.gate_rank)[0],
+            expert_ranks=validation.check_rank("expert_rank", self.expert_rank, k),
+            gate_alpha=validation.check_float(
+                "gate_alpha", self.gate_alpha, 0.0, strict=False
+            ),
+            expert_alpha=validation.check_float(
+                "expert_alpha", self.expert_alpha, 0.0, strict=False
+            ),
+            max_iter=validation.check_int("max_iter", self.max_iter, 1),
+            tol=validation.check_float("tol", self.tol, 0.0, strict=False),
+            n_init=validation.check_int("n_init", self.n_init, 1),
+            reg_covar=validation.check_float(
+                "reg_covar", self.reg_covar, 0.0, strict=True
+            ),
+        )
+        if self.init not in _INITS:
+            raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
+        return params
 
     def _set_fitted(
         self,

@@ -67,7 +67,13 @@ def fit_ridge_factors(
                 coef, bias = blocks.ridge_block(z, w, targets, alpha)
             else:
                 coef, bias, sse = moments.ridge_block(
-                    which, factors, d, u, None, None, alpha
+                    which,
+                    factors,
+                    d,
+                    output_mix=u,
+                    input_offset=None,
+                    target_offset=None,
+                    alpha=alpha,
                 )
             factors[d] = np.swapaxes(coef.reshape(g, -1, rank), 1, 2).copy()
         algebra.rebalance(factors)  # same tensors, smaller penalty
