@@ -8,7 +8,6 @@ mixture of experts is trained on the responsibilities.
 from __future__ import annotations
 
 import json
-import warnings
 from typing import Any
 
 import numpy as np
@@ -16,7 +15,6 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 from scipy.special import softmax
 from sklearn.base import ClassifierMixin
-from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.multiclass import check_classification_targets
 
 from . import algebra, blocks, validation
@@ -342,11 +340,8 @@ class TensorLogisticRegression(ModelFileMixin, ClassifierMixin, SingleCPModel):
             n_iter,
         )
         if not converged:
-            warnings.warn(
-                f"TensorLogisticRegression did not converge in max_iter={max_iter} "
-                f"L-BFGS iterations (tol={tol}); increase max_iter or tol.",
-                ConvergenceWarning,
-                stacklevel=3,  # past the single_blas_thread wrapper
+            validation.warn_not_converged(
+                "TensorLogisticRegression", max_iter, "L-BFGS iterations", tol
             )
         return self
 

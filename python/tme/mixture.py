@@ -15,7 +15,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import log_softmax, logsumexp, softmax
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_array, check_random_state
 
 from . import algebra, validation
@@ -308,11 +307,8 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             gate_factors_=self.gate_factors_,
         )
         if not best.converged:
-            warnings.warn(
-                f"TensorMixtureOfExperts did not converge in max_iter={max_iter} EM "
-                f"iterations (tol={tol}); increase max_iter or tol.",
-                ConvergenceWarning,
-                stacklevel=3,  # past the single_blas_thread wrapper
+            validation.warn_not_converged(
+                "TensorMixtureOfExperts", max_iter, "EM iterations", tol
             )
         if best.collapsed:
             warnings.warn(

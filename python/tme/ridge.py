@@ -4,12 +4,9 @@ alternating least squares with an unpenalised intercept (docs/equations.md, TRR)
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from sklearn.base import RegressorMixin
-from sklearn.exceptions import ConvergenceWarning
 
 from . import algebra, blocks, validation
 from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
@@ -218,12 +215,7 @@ class TensorRidge(ModelFileMixin, RegressorMixin, SingleCPModel):
             intercept_=self.intercept_,
         )
         if not converged:
-            warnings.warn(
-                f"TensorRidge did not converge in max_iter={max_iter} ALS sweeps "
-                f"(tol={tol}); increase max_iter or tol.",
-                ConvergenceWarning,
-                stacklevel=3,  # past the single_blas_thread wrapper
-            )
+            validation.warn_not_converged("TensorRidge", max_iter, "ALS sweeps", tol)
         return self
 
     def _set_fitted(

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import functools
 import numbers
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils.validation import (
     check_is_fitted,
     validate_data,
@@ -170,6 +172,18 @@ def validate_X(
     )
     check_finite_input(X2, caller_shape if caller_shape is not None else X2.shape)
     return X2, None
+
+
+def warn_not_converged(name: str, max_iter: int, steps: str, tol: float) -> None:
+    """The ConvergenceWarning of a fit that used all ``max_iter`` ``steps``,
+    pointing at the caller of ``fit`` (past the :func:`single_blas_thread`
+    wrapper)."""
+    warnings.warn(
+        f"{name} did not converge in max_iter={max_iter} {steps} "
+        f"(tol={tol}); increase max_iter or tol.",
+        ConvergenceWarning,
+        stacklevel=4,
+    )
 
 
 def check_file_caps(
