@@ -153,11 +153,11 @@ def no_work(monkeypatch):
     for cls in (tme.TensorMixtureOfExperts, tme.TensorRidge):
         monkeypatch.setattr(cls, "fit", boom)
     from tme import demo
-    from tme.experiments import shapes, teleop
+    from tme.experiments import shapes, teleop, tmg
 
     monkeypatch.setattr(demo, "run_demo", boom)
-    monkeypatch.setattr(shapes, "main", boom)
-    monkeypatch.setattr(teleop, "run_cli", boom)
+    for experiment in (shapes, tmg, teleop):
+        monkeypatch.setattr(experiment, "reproduce", boom)
 
 
 @pytest.fixture
@@ -600,7 +600,7 @@ def test_help_gives_times_only_with_a_machine():
 def test_latency_figure_is_log_scaled_with_percentiles(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
     from tme import demo
-    from tme.experiments._report import pyplot
+    from tme.experiments.common import pyplot
 
     plt = pyplot()
     figures = []

@@ -1,6 +1,8 @@
 """`tme demo` runs end to end on a small setting and reports what it did."""
 
 import io
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -38,3 +40,26 @@ def test_demo_is_reproducible_and_quiet(tmp_path, capsys):
 def test_demo_command_line(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "d"), "--participants", "0"]) == 2
     assert "n_participants must be >= 1; found 0" in capsys.readouterr().err
+
+
+def test_training_imports_neither_tqdm_nor_matplotlib():
+    # Both are extras of the experiments: `import tme` must work without them.
+    code = "import sys, tme; print('tqdm' in sys.modules, 'matplotlib' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (done.returncode, done.stdout.strip()) == (0, "False False")
+
+
+def test_progress_without_tqdm_is_plain_lines(monkeypatch, capsys):
+    from tme.experiments.common import iterate, progress_lines
+
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm now fails
+    assert list(iterate(range(20), "frames")) == list(range(20))
+    with progress_lines(2, "fits") as progress:
+        progress("fit 1 done")
+        progress("fit 2 done")
+    captured = capsys.readouterr()
+    assert captured.out.splitlines() == ["fit 1 done", "fit 2 done"]
+    lines = captured.err.splitlines()
+    assert lines[0] == "frames: 2/20" and "frames: 20/20" in lines
+    assert len([ln for ln in lines if ln.startswith("frames")]) == 10
+    assert lines[-2:] == ["fits: 1/2", "fits: 2/2"]

@@ -12,6 +12,7 @@ from tme.experiments.shapes import (
     PROTOCOLS,
     TABLE_COLUMNS,
     ShapesResult,
+    ShapesSettings,
     results_table,
     run_shapes,
     run_sweeps,
@@ -26,15 +27,10 @@ MESSAGES: list[str] = []
 @pytest.fixture(scope="module")
 def tiny() -> ShapesResult:
     """Both protocols, ME and TME at ranks (1, 2) x (1, 2), on 16 x 16 inputs."""
-    return run_shapes(
-        size=16,
-        n_per_expert=60,
-        ranks=RANKS,
-        n_init=1,
-        max_iter=30,
-        random_state=0,
-        progress=MESSAGES.append,
+    settings = ShapesSettings(
+        size=16, n_per_expert=60, ranks=RANKS, n_init=1, max_iter=30, seed=0
     )
+    return run_shapes(settings, progress=MESSAGES.append)
 
 
 def _table_cells(table: str) -> list[list[str]]:
@@ -88,12 +84,14 @@ def test_get_and_truth(tiny: ShapesResult) -> None:
 def test_tme_beats_me_on_expert_rmse() -> None:
     # Verified for seeds 0-5: TME (2, 2) about 0.05, ME about 0.26.
     res = run_shapes(
-        size=24,
-        n_per_expert=300,
-        noise=0.1,
-        rank_pairs=((2, 2),),
-        protocols=("true-assignments",),
-        random_state=0,
+        ShapesSettings(
+            size=24,
+            n_per_expert=300,
+            noise=0.1,
+            rank_pairs=((2, 2),),
+            protocols=("true-assignments",),
+            seed=0,
+        )
     )
     me = res.get("true-assignments", "ME")
     tme = res.get("true-assignments", "TME", 2, 2)
@@ -125,11 +123,11 @@ def test_csv_round_trip(tiny: ShapesResult, tmp_path: Path) -> None:
 
 def test_invalid_arguments() -> None:
     with pytest.raises(ValueError, match="protocols"):
-        run_shapes(size=16, n_per_expert=10, protocols=("oracle",))
+        ShapesSettings(size=16, n_per_expert=10, protocols=("oracle",))
     with pytest.raises(ValueError, match="matching"):
-        run_shapes(size=16, n_per_expert=10, matching="best")
+        ShapesSettings(size=16, n_per_expert=10, matching="best")
     with pytest.raises(ValueError, match="size"):
-        run_shapes(size=4, n_per_expert=10)
+        ShapesSettings(size=4, n_per_expert=10)
 
 
 def test_weight_figure_written(tiny: ShapesResult, tmp_path: Path) -> None:
@@ -146,12 +144,14 @@ def test_sweeps_and_figure(tmp_path: Path) -> None:
     from tme.experiments.shapes import plot_sweeps
 
     sweeps = run_sweeps(
-        size=16,
-        n_per_expert_values=(30, 60),
-        noise_values=(0.05, 0.2),
-        n_per_expert=60,
-        max_iter=20,
-        seeds=(0, 1),
+        ShapesSettings(
+            size=16,
+            sweep_n_per_expert=(30, 60),
+            sweep_noise=(0.05, 0.2),
+            n_per_expert=60,
+            max_iter=20,
+            sweep_seeds=(0, 1),
+        )
     )
     # 4 settings x 2 seeds x (ME, TME (2, 2)).
     assert len(sweeps.points) == 16

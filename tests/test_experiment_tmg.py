@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tme.datasets.tmg import TMGParameters, simulate_participant
 from tme.experiments import tmg
 
 METHODS = ("RR", "GP", "TRR", "TME")
@@ -19,18 +20,19 @@ TME_RANKS = ((1, 1), (2, 2))
 @pytest.fixture(scope="module")
 def result() -> tmg.TmgResult:
     """A tiny run: 2 participants at 5 Hz, GP on 150 samples."""
-    return tmg.run_tmg(
+    settings = tmg.TmgSettings(
         n_participants=2,
         methods=METHODS,
         rate_hz=5.0,
         cv_folds=3,
         trr_ranks=TRR_RANKS,
         tme_ranks=TME_RANKS,
-        random_state=0,
+        seed=0,
         rr_alphas=RR_ALPHAS,
         max_train_gp=150,
         n_timing=50,
     )
+    return tmg.run_tmg(settings)
 
 
 def _table_body(table: str) -> list[list[str]]:
@@ -50,7 +52,7 @@ def test_rmse_plausible_and_wins_sum(result: tmg.TmgResult) -> None:
     for f in result.fits:
         assert math.isfinite(f.rmse) and 0 < f.rmse < 1, (f.method, f.rmse)
     wins = result.wins()
-    assert sum(wins.values()) == result.n_participants == 2
+    assert sum(wins.values()) == result.settings.n_participants == 2
     body = _table_body(tmg.table_rmse(result))
     assert sum(int(row[2]) for row in body) == 2
     # The mean in Table I is the mean of the per-participant RMSE.
@@ -96,15 +98,15 @@ def test_csv_round_trip(result: tmg.TmgResult, tmp_path: Path) -> None:
 
 def test_groups_follow_repetitions() -> None:
     stamps = np.array([0.0, 19.9, 20.0, 119.9, 120.0, 359.0])
-    assert tmg._groups(stamps, 3).tolist() == [0, 0, 0, 0, 1, 2]
-    assert tmg._groups(stamps, 5).tolist() == [0, 0, 1, 5, 6, 17]
+    assert tmg.cv_groups(stamps, 3).tolist() == [0, 0, 0, 0, 1, 2]
+    assert tmg.cv_groups(stamps, 5).tolist() == [0, 0, 1, 5, 6, 17]
 
 
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="methods"):
-        tmg.run_tmg(n_participants=1, methods=("SVM",))
+        tmg.TmgSettings(n_participants=1, methods=("SVM",))
     with pytest.raises(ValueError, match="empty"):
-        tmg.run_tmg(n_participants=1, methods=("TRR",), trr_ranks=())
+        tmg.TmgSettings(n_participants=1, methods=("TRR",), trr_ranks=())
 
 
 def test_figure_written(result: tmg.TmgResult, tmp_path: Path) -> None:
@@ -115,10 +117,10 @@ def test_figure_written(result: tmg.TmgResult, tmp_path: Path) -> None:
         tmg.plot_predictions(result, tmp_path / "x.png", methods=("ME",))
 
 
-def test_parameters_option_parses_and_validates() -> None:
-    p = tmg._parameters('{"noise_counts": 32, "session_shift": 1}')
+def test_parameters_option_parses_and_validates(capsys) -> None:
+    p = tmg.parameters_from_json('{"noise_counts": 32, "session_shift": 1}')
     assert (p.noise_counts, p.session_shift) == (32.0, 1.0)
-    assert p.crosstalk == tmg.TMGParameters().crosstalk  # others keep defaults
+    assert p.crosstalk == TMGParameters().crosstalk  # others keep defaults
     for text, message in [
         ('{"noise": 3}', "unknown simulator parameters \\['noise'\\]"),
         ("[1, 2]", "expected a JSON object"),
@@ -126,24 +128,35 @@ def test_parameters_option_parses_and_validates() -> None:
         ('{"lag_s": "1"}', "every value must be a number"),
         ('{"lag_s": -1}', "lag_s must be finite and >= 0"),
     ]:
-        with pytest.raises(tmg.argparse.ArgumentTypeError, match=message):
-            tmg._parameters(text)
+        with pytest.raises(ValueError, match=message):
+            tmg.parameters_from_json(text)
+    # ... and the command line says so in one line, before any work.
+    from tme.cli import main
+
+    assert main(["reproduce", "tmg", "--parameters", '{"noise": 3}']) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith(
+        "tme reproduce tmg: error: argument --parameters: unknown simulator "
+        "parameters ['noise']"
+    )
 
 
 def test_run_uses_the_given_simulator_parameters() -> None:
-    def rr(parameters: tmg.TMGParameters | None) -> tmg.TmgResult:
-        return tmg.run_tmg(
+    def rr(parameters: TMGParameters | None) -> tmg.TmgResult:
+        settings = tmg.TmgSettings(
             n_participants=1,
             methods=("RR",),
             rate_hz=5.0,
             rr_alphas=(1.0,),
             n_timing=5,
-            random_state=0,
+            seed=0,
             parameters=parameters,
         )
+        return tmg.run_tmg(settings)
 
-    default, noisy = rr(None), rr(tmg.TMGParameters(noise_counts=200.0))
-    assert default.parameters == tmg.TMGParameters()
+    default, noisy = rr(None), rr(TMGParameters(noise_counts=200.0))
+    assert default.settings.parameters == TMGParameters()
     assert "changed from the defaults" not in tmg.describe(default)
     assert '{"noise_counts": 200.0}' in tmg.describe(noisy)
     assert noisy.rmse("RR")[0] > default.rmse("RR")[0]
@@ -152,14 +165,14 @@ def test_run_uses_the_given_simulator_parameters() -> None:
 def test_activation_rmse_is_the_lag_of_participant_and_filter(
     result: tmg.TmgResult,
 ) -> None:
-    rec = tmg.simulate_participant(0, rate_hz=20.0, random_state=0)
+    rec = simulate_participant(0, rate_hz=20.0, random_state=0)
     default = tmg.activation_rmse(rec)
-    prompt = tmg.TMGParameters(lag_s=0.0, response_tau_s=0.0)
-    rec0 = tmg.simulate_participant(0, rate_hz=20.0, random_state=0, parameters=prompt)
+    prompt = TMGParameters(lag_s=0.0, response_tau_s=0.0)
+    rec0 = simulate_participant(0, rate_hz=20.0, random_state=0, parameters=prompt)
     no_lag = tmg.activation_rmse(rec0, prompt)
     # Only the 1 Hz filter remains: smaller, but not zero.
     assert 0.0 < no_lag < default < 0.25
-    assert len(result.activation_rmse) == result.n_participants
+    assert len(result.activation_rmse) == result.settings.n_participants
     assert "Reference: the participants' own activation" in tmg.describe(result)
     # The decoders cannot beat the activation by much: they see only its frames.
     assert result.rmse("TME").mean() > 0.9 * np.mean(result.activation_rmse)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 
-from tme.experiments._report import iterate, progress_lines, write_rows_csv
+from tme.experiments.common import iterate, progress_lines, write_rows_csv
 
 
 def test_progress_lines_print_messages_and_a_bar(capsys):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import doctest
+import importlib
 import math
 from types import SimpleNamespace
 
@@ -138,9 +139,14 @@ def anatomy() -> Anatomy:
 
 
 def test_docstring_examples_run() -> None:
-    result = doctest.testmod(teleop, optionflags=doctest.ELLIPSIS)
-    assert result.attempted >= 8
-    assert result.failed == 0
+    attempted = failed = 0
+    for name in ("world", "participant", "trial", "study", "report"):
+        module = importlib.import_module(f"tme.experiments.teleop.{name}")
+        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+        attempted += result.attempted
+        failed += result.failed
+    assert attempted >= 8
+    assert failed == 0
 
 
 # --------------------------------------------------- simulator: the refactor
@@ -148,7 +154,7 @@ def test_docstring_examples_run() -> None:
 
 def _pre_refactor_simulate(participant, rate_hz, random_state, p):
     """simulate_participant as it was before the Anatomy refactor (copied)."""
-    rng = tmg._rng(random_state, participant)
+    rng = tmg.participant_rng(random_state, participant)
     n_mov = len(MOVEMENTS)
     n_cycles = 3 * n_mov
     n = round(n_cycles * 20.0 * rate_hz)
@@ -167,14 +173,14 @@ def _pre_refactor_simulate(participant, rate_hz, random_state, p):
     widths = p.pattern_width * np.exp(rng.normal(0, v, n_mov))
     amplitudes = p.amplitude_counts * np.exp(rng.normal(0, v, n_mov))
     base_centres = np.column_stack([rng.uniform(0, 7, 4), rng.uniform(0, 40, 4)])
-    base_bumps = tmg._bumps(base_centres, np.full(4, 2 * p.pattern_width))
+    base_bumps = tmg.torus_bumps(base_centres, np.full(4, 2 * p.pattern_width))
     base_var = np.tensordot(rng.normal(0, 1, 4), base_bumps, axes=1)
     base_var /= max(float(base_var.std()), 1e-12)
     baseline = p.baseline_counts * (1 + base_var / 4)
     patterns = np.empty((3, n_mov, 320))
     for r in range(3):
         shift = rng.normal(0, p.session_shift, 2)
-        bumps = tmg._bumps(centres + shift, widths) * amplitudes[:, None, None]
+        bumps = tmg.torus_bumps(centres + shift, widths) * amplitudes[:, None, None]
         patterns[r] = bumps.reshape(n_mov, -1)
 
     def stimulus_at(tt):
@@ -660,14 +666,14 @@ def _check_counts(rows: list[dict], methods: tuple[str, ...], n_part: int) -> No
 
 def test_study_with_a_python_controller(tmp_path) -> None:
     # Any object with step(frame, contact) and reset() can drive the loop.
-    result = teleop.run_teleop(
+    settings = teleop.TeleopSettings(
         n_participants=1,
         methods=("TME", "RR"),
         task_s=25.0,
         max_train=600,
         rr_alphas=(1.0,),
-        controller_factory=SpecController,
     )
+    result = teleop.run_teleop(settings, controller_factory=SpecController)
     assert len(result.trials) == 16
     assert {t.method for t in result.trials} == {"TME", "RR"}
     assert all(t.steps > 0 for t in result.trials)
@@ -682,11 +688,11 @@ def test_study_with_a_python_controller(tmp_path) -> None:
 
 def test_run_teleop_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="methods"):
-        teleop.run_teleop(1, methods=("GP",))
+        teleop.TeleopSettings(1, methods=("GP",))
     with pytest.raises(ValueError, match="n_participants"):
-        teleop.run_teleop(0)
+        teleop.TeleopSettings(0)
     with pytest.raises(ValueError, match="task_s"):
-        teleop.run_teleop(1, task_s=0.0)
+        teleop.TeleopSettings(1, task_s=0.0)
 
 
 def test_package_oracle_maps_like_the_spec() -> None:
@@ -737,4 +743,5 @@ def test_cli_teleop_errors_are_one_line(capsys) -> None:
 
     assert main(["teleop", "--participants", "0", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "participants must be >= 1" in err[0]
+    assert len(err) == 1
+    assert "--participants must be an integer >= 1; found 0" in err[0]

@@ -1,15 +1,8 @@
-"""``tme demo``: the main job on built-in data, from simulation to real-time prediction.
-
-Simulates a few virtual participants wearing the 8 x 40 tactile bracelet
-(:mod:`tme.datasets.tmg`), fits the TME and ridge regression on the zero and full
-activation samples, scores both on the transitions, saves the first participant's TME,
-loads it into the Rust core and runs a control-loop style pass over its test stream,
-timing every prediction. Plots go to the output folder when matplotlib is installed.
-"""
+"""``tme demo``: the main job on simulated bracelet data, from fitting TME and ridge
+regression to real-time prediction in the Rust core, timed (README.md, (a))."""
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,16 +10,11 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from . import TensorMixtureOfExperts, TensorRidge
 from .datasets.tmg import MOVEMENTS, simulate_participant, train_test_split
-from .experiments._report import iterate
-from .mixture import TensorMixtureOfExperts
-from .ridge import TensorRidge
+from .experiments.common import iterate, pyplot, report_writer, rmse
 
 __all__ = ["plot_latency", "run_demo"]
-
-
-def _rmse(pred: np.ndarray, truth: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((pred - truth) ** 2)))
 
 
 def run_demo(
@@ -62,17 +50,13 @@ def run_demo(
         raise ValueError(f"n_participants must be >= 1; found {n_participants}")
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
-    write = (
-        (lambda *a: None)
-        if quiet
-        else (lambda *a: print(*a, file=stream or sys.stdout, flush=True))
-    )
+    write = report_writer(quiet, stream)
     write(
         f"tme demo: {n_participants} virtual participants, 8 x 40 tactile bracelet, "
         f"6 movements ({', '.join(MOVEMENTS)}); seed {seed}"
     )
     write("training on zero and full activation, testing on the transitions")
-    rmse: dict[str, list[float]] = {"TME": [], "RR": []}
+    test_rmse: dict[str, list[float]] = {"TME": [], "RR": []}
     first: dict[str, Any] = {}
     for p in iterate(range(n_participants), "participants", quiet):
         rec = simulate_participant(p, random_state=seed)
@@ -86,11 +70,11 @@ def run_demo(
         rr = TensorRidge(rank=1, random_state=seed).fit(X_train.reshape(n, -1), Y_train)
         pred_tme = tme_model.predict(X_test)
         pred_rr = rr.predict(X_test.reshape(len(X_test), -1))
-        rmse["TME"].append(_rmse(pred_tme, Y_test))
-        rmse["RR"].append(_rmse(pred_rr, Y_test))
+        test_rmse["TME"].append(rmse(pred_tme, Y_test))
+        test_rmse["RR"].append(rmse(pred_rr, Y_test))
         write(
-            f"  participant {p}: test RMSE  TME {rmse['TME'][-1]:.4f}   "
-            f"RR {rmse['RR'][-1]:.4f}   (TME fit {tme_seconds:.1f} s, "
+            f"  participant {p}: test RMSE  TME {test_rmse['TME'][-1]:.4f}   "
+            f"RR {test_rmse['RR'][-1]:.4f}   (TME fit {tme_seconds:.1f} s, "
             f"{tme_model.n_iter_} EM iterations, {n} training samples)"
         )
         if p == 0:
@@ -102,12 +86,12 @@ def run_demo(
                 "pred_rr": pred_rr,
                 "rate": rec.rate_hz,
             }
-    for name, values in rmse.items():
+    for name, values in test_rmse.items():
         write(f"  mean test RMSE {name}: {np.mean(values):.4f} +- {np.std(values):.4f}")
 
     model_path = first["model"].save(folder / "tme-participant0.tme")
     write(f"saved participant 0's TME to {model_path}")
-    from ._core import Predictor
+    from . import Predictor  # the compiled core: only needed from here on
 
     predictor = Predictor.load(model_path)
     X_test = np.ascontiguousarray(first["X_test"])
@@ -143,7 +127,7 @@ def run_demo(
     plots = _plot(folder, first, stream_pred, latency, write)
     write(f"output folder: {folder.resolve()}")
     return {
-        "rmse": rmse,
+        "rmse": test_rmse,
         "model_path": model_path,
         "max_parity_error": parity,
         "latency_us": latency_us,
@@ -158,8 +142,6 @@ def _plot(
     latency: np.ndarray,
     write: Callable[..., None],
 ) -> list[Path]:
-    from .experiments._report import pyplot
-
     try:
         plt = pyplot()
     except ImportError:

@@ -60,7 +60,3 @@ __all__ = [
     "torus_bumps",
     "train_test_split",
 ]
-
-# The former private names, for tests/test_teleop.py until it uses the public ones.
-_rng = participant_rng
-_bumps = torus_bumps

@@ -1,0 +1,262 @@
+"""The experiment subcommands of ``tme`` (``demo``, ``reproduce shapes|tmg``,
+``teleop``), in one table: each declares its options once and builds its settings."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..files import check_output_path
+from .parsing import QUIET_HELP, SEED_HELP, add_subcommand, int_at_least, random_seed
+
+__all__ = ["EXPERIMENTS", "Experiment", "Option", "add_experiment_commands"]
+
+
+@dataclass(frozen=True)
+class Option:
+    """One option of a subcommand: its flags and the keywords of ``add_argument``."""
+
+    flags: tuple[str, ...]
+    keywords: dict[str, Any] = field(default_factory=dict)
+
+
+def _option(*flags: str, **keywords: Any) -> Option:
+    return Option(flags, keywords)
+
+
+def _quick(what: str) -> Option:
+    return _option("--quick", action="store_true", help=f"{what} (default: off)")
+
+
+def _out(what: str) -> Option:
+    return _option("--out", help=f"folder for {what} (default: none, nothing written)")
+
+
+_SEED = _option("--seed", type=random_seed, default=0, help=SEED_HELP)
+_QUIET = _option("--quiet", action="store_true", help=QUIET_HELP)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment subcommand.
+
+    Attributes
+    ----------
+    words : tuple of str
+        The subcommand, e.g. ``("reproduce", "shapes")``.
+    summary : str
+        One line for the help (with a running time, the machine named).
+    options : tuple of Option
+    run : callable
+        ``run(args)``: builds the experiment's settings from the parsed options
+        and runs it, once the output folder has been checked.
+    """
+
+    words: tuple[str, ...]
+    summary: str
+    options: tuple[Option, ...]
+    run: Callable[[argparse.Namespace], object]
+
+
+def _preset(quick: bool, preset: dict[str, Any], **given: Any) -> dict[str, Any]:
+    """The ``--quick`` preset (or nothing), then the options given (not None)."""
+    chosen = dict(preset) if quick else {}
+    chosen.update({k: v for k, v in given.items() if v is not None})
+    return chosen
+
+
+def _run_demo(args: argparse.Namespace) -> None:
+    from ..demo import run_demo
+
+    run_demo(
+        args.out, n_participants=args.participants, seed=args.seed, quiet=args.quiet
+    )
+
+
+def _run_shapes(args: argparse.Namespace) -> None:
+    from ..experiments import shapes
+
+    seeds = tuple(range(args.seed, args.seed + args.sweep_seeds))
+    settings = shapes.ShapesSettings(
+        **_preset(args.quick, shapes.QUICK, seed=args.seed, sweep_seeds=seeds)
+    )
+    shapes.reproduce(settings, args.out, args.quiet, sweeps=args.sweeps)
+
+
+def _run_tmg(args: argparse.Namespace) -> None:
+    from ..experiments import tmg
+
+    settings = tmg.TmgSettings(
+        **_preset(
+            args.quick,
+            tmg.QUICK,
+            seed=args.seed,
+            n_participants=args.participants,
+            parameters=args.parameters,
+        )
+    )
+    tmg.reproduce(settings, args.out, args.quiet)
+
+
+def _run_teleop(args: argparse.Namespace) -> None:
+    from ..experiments import teleop
+
+    settings = teleop.TeleopSettings(
+        **_preset(
+            args.quick, teleop.QUICK, seed=args.seed, n_participants=args.participants
+        )
+    )
+    teleop.reproduce(settings, args.out, args.quiet)
+
+
+def _simulator_parameters(text: str) -> Any:
+    """``--parameters``: a JSON object of TMGParameters fields."""
+    from ..experiments.tmg import parameters_from_json
+
+    try:
+        return parameters_from_json(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: Every experiment subcommand, in the order of ``tme --help``.
+EXPERIMENTS = (
+    Experiment(
+        ("demo",),
+        "the main job on simulated bracelet data: fit, save, load into the Rust "
+        "core, time it (about half a minute on a 2-core machine)",
+        (
+            _option(
+                "--out", default="tme-demo", help="output folder (default: tme-demo)"
+            ),
+            # type=int: run_demo itself refuses < 1, before any work, in one line
+            _option(
+                "--participants",
+                type=int,
+                default=3,
+                help="virtual participants to simulate and fit (default: 3)",
+            ),
+            _SEED,
+            _QUIET,
+        ),
+        _run_demo,
+    ),
+    Experiment(
+        ("reproduce", "shapes"),
+        "the 2-D shapes experiment of the TME paper: weight recovery by ME and TME "
+        "(with --quick, about half a minute on a 2-core machine)",
+        (
+            _quick("size 32, 150 samples per expert, ranks 1-2, n_init 2"),
+            _option(
+                "--sweeps",
+                action="store_true",
+                help="also run the Figure 4-like sweeps (default: off)",
+            ),
+            _option(
+                "--sweep-seeds",
+                type=int_at_least(1),
+                default=1,
+                metavar="K",
+                help="data sets per sweep point, seeds SEED .. SEED + K - 1 "
+                "(default: 1)",
+            ),
+            _SEED,
+            _out("shapes.csv and the figures"),
+            _option(
+                "--quiet",
+                action="store_true",
+                help="no progress bar or per-fit lines (default: off)",
+            ),
+        ),
+        _run_shapes,
+    ),
+    Experiment(
+        ("reproduce", "tmg"),
+        "the tactile-myography comparison of the TME paper on simulated "
+        "participants (with --quick, about 2 minutes on a 2-core machine)",
+        (
+            _quick("2 participants, 10 Hz, fewer CV candidates, GP on 300 samples"),
+            _option(
+                "--participants",
+                type=int_at_least(1),
+                help="virtual participants (default: 9, or 2 with --quick)",
+            ),
+            _SEED,
+            _out("tmg.csv and the figure"),
+            _option(
+                "--parameters",
+                type=_simulator_parameters,
+                metavar="JSON",
+                help="simulator parameters to change, as a JSON object, e.g. "
+                "'{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters; "
+                "default: none changed)",
+            ),
+            _option(
+                "--quiet",
+                action="store_true",
+                help="no progress bar or per-fit lines (default: off)",
+            ),
+        ),
+        _run_tmg,
+    ),
+    Experiment(
+        ("teleop",),
+        "simulated teleoperation study: TME and RR in the paper's 8 tasks (with "
+        "--quick, about 10 s on a 2-core machine)",
+        (
+            _option(
+                "--participants",
+                type=int_at_least(1),
+                help="virtual participants (default: 9, or 1 with --quick)",
+            ),
+            _quick("1 participant, 40 s of simulated time per task, smaller models"),
+            _SEED,
+            _out("teleop_trials.csv and the figure"),
+            _QUIET,
+        ),
+        _run_teleop,
+    ),
+)
+
+#: The help of each group of experiments.
+_GROUPS = {
+    "reproduce": "rerun an experiment of the paper: shapes or tmg (with --quick, "
+    "about half a minute and 2 minutes on a 2-core machine)"
+}
+
+
+def _runner(experiment: Experiment) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        # The experiments create their folder when they are done, after minutes of
+        # work: a folder that cannot be created is reported before it starts.
+        if args.out is not None:
+            check_output_path(args.out, directory=True)
+            args.out = Path(args.out)
+        experiment.run(args)
+        return 0
+
+    return run
+
+
+def add_experiment_commands(sub: Any) -> None:
+    """Add every experiment of :data:`EXPERIMENTS` to the subparsers ``sub``; a
+    two-word subcommand goes under its group (``reproduce``)."""
+    groups: dict[str, Any] = {}
+    for experiment in EXPERIMENTS:
+        *group_words, name = experiment.words
+        parent = sub
+        if group_words:
+            (group,) = group_words
+            if group not in groups:
+                parser = add_subcommand(sub, group, _GROUPS[group])
+                groups[group] = parser.add_subparsers(
+                    dest="experiment", required=True, metavar="EXPERIMENT"
+                )
+            parent = groups[group]
+        parser = add_subcommand(parent, name, experiment.summary)
+        for option in experiment.options:
+            parser.add_argument(*option.flags, **option.keywords)
+        parser.set_defaults(run=_runner(experiment))

@@ -1,0 +1,143 @@
+"""The argument parsing of every ``tme`` subcommand: one-line errors instead of
+argparse's usage block, and the option types with their messages."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "QUIET_HELP",
+    "SEED_HELP",
+    "SEED_MAX",
+    "CliError",
+    "Parser",
+    "UsageError",
+    "add_subcommand",
+    "int_at_least",
+    "non_negative_float",
+    "one_line",
+    "random_seed",
+    "sample_shape",
+]
+
+#: Largest seed: numpy.random.RandomState, which scikit-learn seeds, takes 32 bits.
+SEED_MAX = 2**32 - 1
+SEED_HELP = "random seed: the same seed gives the same run (default: 0)"
+QUIET_HELP = "no progress bars and no report (default: off)"
+
+
+class CliError(Exception):
+    """A problem to report as one line, with exit status 2."""
+
+
+class UsageError(CliError):
+    """A bad command line, found by argparse; ``prog`` is the (sub)command."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors that :func:`tme.cli.main` reports (exit 2).
+
+    argparse prints the whole usage block and exits; a mistyped option should cost
+    one line, and ``main()`` called from Python should return rather than exit.
+    """
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        # "argument --calls: must be ..." reads better as "--calls must be ..."
+        found = re.match(r"argument (\S+): (must .*)", message, flags=re.S)
+        if found:
+            message = f"{found.group(1).split('/')[-1]} {found.group(2)}"
+        raise UsageError(self.prog, f"{message} (see: {self.prog} --help)")
+
+
+def add_subcommand(sub: Any, name: str, summary: str, details: str = "") -> Any:
+    """A subcommand of ``sub`` (a subparsers action), its summary as description."""
+    return sub.add_parser(
+        name,
+        help=summary,
+        description=summary[0].upper() + summary[1:] + "." + details,
+    )
+
+
+def one_line(text: str, limit: int = 400) -> str:
+    """The first non-empty line of a message, at most ``limit`` characters.
+
+    Some messages of numpy and scikit-learn go on to print the whole array (one
+    complex X gave 321 lines); the first line says what is wrong.
+
+    Examples
+    --------
+    >>> one_line("bad value\\n[1, 2, 3]")
+    'bad value'
+    """
+    lines = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
+    line = lines[0] if lines else str(text)
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type=`` for an integer option >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer >= {minimum}; found {text!r}"
+            ) from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer >= {minimum}; found {value}"
+            )
+        return value
+
+    return parse
+
+
+def random_seed(text: str) -> int:
+    """An argparse ``type=`` for a random seed, as numpy accepts it."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer from 0 to {SEED_MAX}; found {text!r}"
+        )
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """An argparse ``type=`` for a finite number >= 0 (penalties, tolerances)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not np.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(
+            f"must be a finite number >= 0; found {text!r}"
+        )
+    return value
+
+
+def sample_shape(text: str) -> tuple[int, ...]:
+    """An argparse ``type=`` for a sample shape such as ``8x40``."""
+    try:
+        shape = tuple(int(v) for v in text.lower().replace(",", "x").split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a shape like 8x40, found {text!r}"
+        ) from None
+    if not shape or min(shape) < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected positive dimensions like 8x40, found {text!r}"
+        )
+    return shape

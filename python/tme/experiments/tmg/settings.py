@@ -1,0 +1,157 @@
+"""The settings of the tactile-myography comparison, in one frozen dataclass, and
+the methods it compares."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from ...datasets.tmg import TMGParameters
+from ...validation import check_int
+
+__all__ = ["METHODS", "QUICK", "TmgSettings", "parameters_from_json"]
+
+#: Methods of the comparison, in table order.
+METHODS = ("RR", "ME", "GP", "TRR", "TME")
+
+
+@dataclass(frozen=True)
+class TmgSettings:
+    """Everything a run of the tactile-myography comparison depends on.
+
+    Parameters
+    ----------
+    n_participants : int, default=9
+        Virtual participants 0 .. n - 1 of
+        :func:`tme.datasets.tmg.simulate_participant`.
+    methods : tuple of str, default=METHODS
+        Any of ``"RR"``, ``"ME"``, ``"GP"``, ``"TRR"``, ``"TME"``.
+    rate_hz : float, default=20.0
+        Sampling rate of the simulated recordings.
+    cv_folds : int, default=3
+        Folds of the grouped CV (by repetition up to 3, by cycle above).
+    rr_alphas : tuple of float, default=(1e-2, 1e-1, 1, 10, 100)
+        Penalties tried for RR.
+    me_alphas : tuple of float, default=(1e-2, 1)
+        Penalties (gate and experts) tried for ME.
+    trr_ranks : tuple of int, default=(1, 2, 3)
+        CP ranks tried for TRR.
+    tme_ranks : tuple of (int, int), default=((1, 1), (2, 2))
+        (gate rank, expert rank) pairs tried for TME.
+    max_train : int, optional
+        Use at most this many training samples (evenly in time) for every method.
+    max_train_gp : int, default=600
+        Training samples of the GP (evenly in time).
+    n_timing : int, default=200
+        Test samples of the one-sample timing loop of RR, ME and GP.
+    seed : int or None, default=0
+        Seed of the simulation and of the estimators.
+    parameters : TMGParameters, default=TMGParameters()
+        Simulator parameters, e.g. to see how the comparison changes on harder
+        data.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method, an empty grid or a count below its minimum.
+
+    Examples
+    --------
+    >>> TmgSettings(methods=("TRR", "TME"), trr_ranks=[1, 2]).trr_ranks
+    (1, 2)
+    >>> TmgSettings(methods=("SVM",))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: methods must be distinct names from (...); found ('SVM',)
+    """
+
+    n_participants: int = 9
+    methods: tuple[str, ...] = METHODS
+    rate_hz: float = 20.0
+    cv_folds: int = 3
+    rr_alphas: tuple[float, ...] = (1e-2, 1e-1, 1.0, 10.0, 100.0)
+    me_alphas: tuple[float, ...] = (1e-2, 1.0)
+    trr_ranks: tuple[int, ...] = (1, 2, 3)
+    tme_ranks: tuple[tuple[int, int], ...] = ((1, 1), (2, 2))
+    max_train: int | None = None
+    max_train_gp: int = 600
+    n_timing: int = 200
+    seed: int | None = 0
+    parameters: TMGParameters = field(default_factory=TMGParameters)
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)  # frozen: set once, here
+
+        methods = tuple(self.methods)
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown or not methods or len(set(methods)) != len(methods):
+            raise ValueError(
+                f"methods must be distinct names from {METHODS}; found {methods!r}"
+            )
+        put("methods", methods)
+        put("n_participants", check_int("n_participants", self.n_participants, 1))
+        put("cv_folds", check_int("cv_folds", self.cv_folds, 2))
+        put("max_train_gp", check_int("max_train_gp", self.max_train_gp, 1))
+        put("n_timing", check_int("n_timing", self.n_timing, 1))
+        put("rate_hz", float(self.rate_hz))
+        grids = {
+            "RR": ("rr_alphas", tuple(float(a) for a in self.rr_alphas)),
+            "ME": ("me_alphas", tuple(float(a) for a in self.me_alphas)),
+            "TRR": ("trr_ranks", tuple(int(r) for r in self.trr_ranks)),
+            "TME": ("tme_ranks", tuple((int(g), int(e)) for g, e in self.tme_ranks)),
+        }
+        for method, (name, grid) in grids.items():
+            if method in methods and not grid:
+                raise ValueError(f"the candidate grid of {method} is empty")
+            put(name, grid)
+        if self.parameters is None:  # accepted for "the defaults"
+            put("parameters", TMGParameters())
+
+
+#: The settings of ``--quick`` (the rest as in :class:`TmgSettings`).
+QUICK: dict[str, Any] = {
+    "n_participants": 2,
+    "rate_hz": 10.0,
+    "rr_alphas": (1e-1, 10.0),
+    "me_alphas": (1.0,),
+    "trr_ranks": (1, 2),
+    "tme_ranks": ((2, 2),),
+    "max_train_gp": 300,
+}
+
+
+def parameters_from_json(text: str) -> TMGParameters:
+    """Simulator parameters from a JSON object of :class:`TMGParameters` fields.
+
+    The fields not named keep their defaults (``tme reproduce tmg --parameters``).
+
+    Raises
+    ------
+    ValueError
+        For text that is not a JSON object of known fields with numeric values, or
+        values that :class:`TMGParameters` refuses.
+
+    Examples
+    --------
+    >>> parameters_from_json('{"noise_counts": 32}').noise_counts
+    32.0
+    """
+    try:
+        values = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON ({exc})") from None
+    if not isinstance(values, dict):
+        raise ValueError(f"expected a JSON object; found {text!r}")
+    known = [f.name for f in fields(TMGParameters)]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(
+            f"unknown simulator parameters {unknown}; expected some of {known}"
+        )
+    if not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values.values()
+    ):
+        raise ValueError(f"every value must be a number; found {text}")
+    return TMGParameters(**{k: float(v) for k, v in values.items()})

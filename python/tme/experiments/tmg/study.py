@@ -1,0 +1,229 @@
+"""The tactile-myography comparison on simulated participants (Tables I and II of
+the paper): every method fitted per participant and tested on the transitions."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...datasets.tmg import (
+    OFFLINE_PROTOCOL,
+    Recording,
+    TMGParameters,
+    lowpass,
+    participant_activation,
+    simulate_participant,
+    train_test_split,
+)
+from ..common import Progress, evenly_spaced, rmse
+from .methods import ParticipantData, cv_groups, fit_method
+from .settings import TmgSettings
+
+__all__ = ["MethodFit", "TmgResult", "activation_rmse", "run_tmg"]
+
+
+@dataclass
+class MethodFit:
+    """One method fitted for one participant.
+
+    Attributes
+    ----------
+    participant : int
+    method : str
+        One of :data:`METHODS`.
+    rmse : float
+        Test RMSE over all outputs and test samples.
+    hyperparameters : dict
+        The chosen hyperparameters (``alpha``, ``rank``, ``gate_rank`` and
+        ``expert_rank``; for GP the optimised ``kernel`` as a string).
+    train_time : float
+        Seconds of training, CV and refit included.
+    test_time_ms : float
+        Mean milliseconds per one-sample prediction.
+    timed_with_predictor : bool
+        True when the test time was measured with the Rust ``Predictor``.
+    n_train : int
+        Training samples of the participant.
+    n_train_used : int
+        Training samples the method was fitted on (fewer for GP).
+    cv : str
+        How the hyperparameters were chosen.
+    warnings : tuple of str
+        Warning categories raised while fitting.
+    """
+
+    participant: int
+    method: str
+    rmse: float
+    hyperparameters: dict[str, Any]
+    train_time: float
+    test_time_ms: float
+    timed_with_predictor: bool
+    n_train: int
+    n_train_used: int
+    cv: str
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass
+class TmgResult:
+    """Settings, fits and the predictions of the first participant of a run.
+
+    Attributes
+    ----------
+    settings : TmgSettings
+    fits : list of MethodFit
+        One per (participant, method), participants in order.
+    first_participant : dict
+        ``"Y_test"`` (n_test, 6), ``"predictions"`` (method -> (n_test, 6)) and
+        ``"rate_hz"`` of participant 0, for :func:`plot_predictions`.
+    activation_rmse : list of float
+        Per participant: RMSE, on the test samples, between the stimulus and the
+        participant's own activation low-passed like the frames
+        (:func:`activation_rmse`): what a method that recovered the activation
+        exactly would score.
+    participant_times : list of float
+        Seconds per participant (simulation, split, every method).
+    total_time : float
+    """
+
+    settings: TmgSettings
+    fits: list[MethodFit] = field(default_factory=list)
+    first_participant: dict[str, Any] = field(default_factory=dict, repr=False)
+    activation_rmse: list[float] = field(default_factory=list)
+    participant_times: list[float] = field(default_factory=list)
+    total_time: float = 0.0
+
+    def rmse(self, method: str) -> NDArray[np.float64]:
+        """Test RMSE of a method, one per participant (in participant order)."""
+        return np.array([f.rmse for f in self.fits if f.method == method])
+
+    def wins(self) -> dict[str, int]:
+        """Participants on which each method has the lowest test RMSE."""
+        counts = dict.fromkeys(self.settings.methods, 0)
+        for p in sorted({f.participant for f in self.fits}):
+            fits = [f for f in self.fits if f.participant == p]
+            counts[min(fits, key=lambda f: f.rmse).method] += 1
+        return counts
+
+
+def activation_rmse(
+    recording: Recording, parameters: TMGParameters | None = None
+) -> float:
+    """RMSE on the test samples (transitions) between the stimulus and the
+    participant's own activation, low-passed like the frames.
+
+    The participant follows the stimulus with a lag and a first-order response
+    (:func:`tme.datasets.tmg.participant_activation`), and the 1 Hz low-pass of the
+    pipeline delays the frames further. A method that recovered the low-passed
+    activation exactly from the frames would score this RMSE against the stimulus.
+
+    Parameters
+    ----------
+    recording : Recording
+        A simulated recording of the offline protocol.
+    parameters : TMGParameters, optional
+        The simulator parameters it was made with.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> from tme.datasets.tmg import simulate_participant
+    >>> from tme.experiments.tmg import activation_rmse
+    >>> rec = simulate_participant(0, rate_hz=20.0, random_state=0)
+    >>> round(activation_rmse(rec), 3)
+    0.065
+    """
+    act = participant_activation(
+        OFFLINE_PROTOCOL, recording.timestamps, recording.rate_hz, parameters
+    )
+    test = recording.phase == "transition"
+    filtered = lowpass(act, recording.rate_hz)
+    return rmse(filtered[test], recording.stimulus[test])
+
+
+def run_tmg(
+    settings: TmgSettings | None = None, progress: Progress | None = None
+) -> TmgResult:
+    """Fit every method for every virtual participant and test on the transitions.
+
+    Parameters
+    ----------
+    settings : TmgSettings, optional
+        Default: ``TmgSettings()``.
+    progress : callable, optional
+        Called with a message after each fit.
+
+    Returns
+    -------
+    TmgResult
+
+    Raises
+    ------
+    RuntimeError
+        When the Rust Predictor and the estimator disagree (TRR, TME).
+    """
+    t_start = time.perf_counter()
+    s = TmgSettings() if settings is None else settings
+    result = TmgResult(s)
+    for p in range(s.n_participants):
+        t_part = time.perf_counter()
+        rec = simulate_participant(
+            p, rate_hz=s.rate_hz, random_state=s.seed, parameters=s.parameters
+        )
+        Xtr, Ytr, labels, Xte, Yte = train_test_split(rec)
+        stamps = rec.timestamps[rec.phase != "transition"]
+        rows = evenly_spaced(len(Xtr), s.max_train)
+        Xtr, Ytr, labels, stamps = Xtr[rows], Ytr[rows], labels[rows], stamps[rows]
+        # One scalar scale for every participant, so that the penalty grids mean
+        # the same for all (docs/reproduction.md).
+        scale = float(Xtr.std()) or 1.0
+        Xtr, Xte = Xtr / scale, Xte / scale
+        data = ParticipantData(Xtr, Ytr, labels, cv_groups(stamps, s.cv_folds), Xte)
+        preds: dict[str, NDArray] = {}
+        for method in s.methods:
+            run = fit_method(method, data, s)
+            if run.predictor_error > 1e-6:
+                raise RuntimeError(
+                    f"{method}: Predictor and estimator disagree by "
+                    f"{run.predictor_error:.2e}"
+                )
+            preds[method] = run.predictions
+            fit = MethodFit(
+                participant=p,
+                method=method,
+                rmse=rmse(run.predictions, Yte),
+                hyperparameters=run.hyperparameters,
+                train_time=run.train_time,
+                test_time_ms=run.test_time_ms,
+                timed_with_predictor=run.timed_with_predictor,
+                n_train=len(Xtr),
+                n_train_used=run.n_train_used,
+                cv=run.cv,
+                warnings=run.warnings,
+            )
+            result.fits.append(fit)
+            if progress is not None:
+                progress(
+                    f"participant {p} {method}: RMSE {fit.rmse:.4f}, "
+                    f"{json.dumps(fit.hyperparameters)}, train {fit.train_time:.1f} s, "
+                    f"{fit.test_time_ms:.3f} ms/sample"
+                )
+        if p == 0:
+            result.first_participant = {
+                "Y_test": Yte,
+                "predictions": preds,
+                "rate_hz": s.rate_hz,
+            }
+        result.activation_rmse.append(activation_rmse(rec, s.parameters))
+        result.participant_times.append(time.perf_counter() - t_part)
+    result.total_time = time.perf_counter() - t_start
+    return result
