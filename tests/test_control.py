@@ -707,6 +707,31 @@ def test_numpy_scalars_in_a_dict():
     assert ControlConfig.from_dict(d).to_dict()["holding"]["enabled"] is False
 
 
+def test_python_turns_a_dict_into_json_for_the_core():
+    # tme.control owns the dict -> JSON step; the compiled classes take only their own
+    # configuration, and tme.control's Controller and CommandMapper extend them.
+    from tme import _core
+
+    cfg = ControlConfig.from_dict(base_config())
+    ctrl = Controller(model_bytes(), base_config())
+    assert isinstance(ctrl, _core.Controller)
+    assert isinstance(CommandMapper(base_config()), _core.CommandMapper)
+    assert isinstance(ctrl.config, ControlConfig) and ctrl.config == cfg
+    assert not hasattr(_core.ControlConfig, "from_dict")
+    with pytest.raises(TypeError, match=r"tme\._core\.ControlConfig, found a dict"):
+        _core.CommandMapper(base_config())  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="No constructor"):
+        ControlConfig()
+    # Every float reads back exactly through the JSON text.
+    rng = np.random.default_rng(0)
+    values = rng.uniform(-1e6, 1e6, 50).tolist() + (rng.random(50) / 3).tolist()
+    for threshold in values:
+        d = base_config()
+        d["arm"]["forward"]["threshold"] = threshold
+        got = ControlConfig.from_dict(d).to_dict()["arm"]["forward"]["threshold"]
+        assert got == threshold, (got, threshold)
+
+
 def test_only_numpy_booleans_are_taken_for_booleans():
     # NumPy's boolean is recognised as numpy.bool_ (its name is "bool_" in NumPy 1
     # and "bool" in NumPy 2), not by the name of its type: another type called

@@ -601,16 +601,59 @@ def test_class_is_exported_and_not_constructible():
         tme.Predictor()  # type: ignore[call-arg]
 
 
-def test_stub_is_shipped_and_its_examples_run():
+def _runtime_docs() -> dict[str, str | None]:
+    """The docstrings of the compiled module (written as the Rust `///` comments), by
+    qualified name: its functions, classes, and their public methods and properties."""
+    from tme import _core
+
+    docs: dict[str, str | None] = {}
+    for name in _core.__all__:
+        obj = getattr(_core, name)
+        if not callable(obj):  # __version__
+            continue
+        docs[name] = obj.__doc__
+        if isinstance(obj, type):
+            for attr in vars(obj):
+                if not attr.startswith("_"):
+                    docs[f"{name}.{attr}"] = getattr(obj, attr).__doc__
+    return docs
+
+
+def _stub_docs() -> dict[str, str]:
+    """The docstrings of ``_core.pyi``, by qualified name."""
     stub = Path(tme.__file__).parent / "_core.pyi"
+    docs: dict[str, str] = {}
+
+    def visit(body: list[ast.stmt], prefix: str) -> None:
+        for node in body:
+            if isinstance(node, ast.FunctionDef | ast.ClassDef):
+                name = prefix + node.name
+                doc = ast.get_docstring(node)
+                if doc is not None and not node.name.startswith("_"):
+                    docs[name] = doc
+                if isinstance(node, ast.ClassDef):
+                    visit(node.body, name + ".")
+
+    visit(ast.parse(stub.read_text()).body, "")
+    return docs
+
+
+def test_stub_docstrings_are_the_first_lines_of_the_runtime_ones():
+    # One source: the Rust doc comments; the stub repeats their first paragraph.
     assert (Path(tme.__file__).parent / "py.typed").exists()
-    tree = ast.parse(stub.read_text())
+    runtime, stub = _runtime_docs(), _stub_docs()
+    assert set(stub) <= set(runtime), set(stub) - set(runtime)
+    for name, doc in runtime.items():
+        assert doc, f"{name} has no docstring"
+        first = " ".join(doc.split("\n\n", 1)[0].split())
+        assert stub.get(name) == first, name
+
+
+def test_runtime_docstring_examples_run():
     parser, runner = doctest.DocTestParser(), doctest.DocTestRunner()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.FunctionDef | ast.ClassDef):
-            doc = ast.get_docstring(node)
-            if doc and ">>>" in doc:
-                runner.run(parser.get_doctest(doc, {}, node.name, str(stub), 0))
+    for name, doc in _runtime_docs().items():
+        if doc and ">>>" in doc:
+            runner.run(parser.get_doctest(doc, {}, name, None, 0))
     result = runner.summarize(verbose=False)
     assert result.attempted >= 40
     assert result.failed == 0

@@ -9,6 +9,7 @@
 mod alloc_count;
 mod args;
 mod control;
+mod control_report;
 mod load;
 mod machine;
 mod measure;
@@ -27,7 +28,7 @@ use args::{Args, Command, Source};
 #[global_allocator]
 static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
 use measure::{Latency, Repeated};
-use synth::Rng;
+use tme_testkit::Rng;
 
 /// Batch sizes of the throughput table.
 pub const BATCH_SIZES: [usize; 4] = [1, 64, 1024, 65536];
@@ -125,9 +126,9 @@ fn run() -> Result<(), String> {
         Command::Control(args) => {
             let results = control::run(&args, command)?;
             let text = if args.json {
-                control::json(&results)
+                control_report::json(&results)
             } else {
-                control::text(&results)
+                control_report::text(&results)
             };
             return std::io::stdout()
                 .lock()
@@ -182,7 +183,7 @@ pub fn load(source: &Source, seed: u64) -> Result<(Model, ModelInfo), String> {
 /// `rows` random samples: the model's input mean (if any) plus uniform [-1, 1) noise.
 fn samples(model: &Model, rows: usize, rng: &mut Rng) -> Vec<f64> {
     let p = model.n_inputs();
-    let mut xs = rng.vec(rows * p, 1.0);
+    let mut xs = rng.vec(rows * p);
     if let Some(mean) = model.input_mean() {
         for row in xs.chunks_exact_mut(p) {
             for (x, m) in row.iter_mut().zip(mean) {

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
-use crate::synth::Rng;
+use tme_testkit::Rng;
 
 /// Calls made before timing starts (or `calls`, if fewer).
 pub const WARMUP_CALLS: usize = 10_000;

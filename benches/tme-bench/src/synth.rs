@@ -1,38 +1,10 @@
-//! A random, valid tme model file (format v1) built in memory with the safetensors
-//! serializer, and the random numbers for it and for the samples.
+//! A random, valid tme model file (format v1) for `--synthetic`, written with tme-testkit
+//! (the workspace's one model-file writer, which also gives the random numbers).
 
-use std::collections::HashMap;
-
-use safetensors::{serialize, tensor::TensorView, Dtype};
 use tme_core::limits;
+use tme_testkit::{random_spd, FileSpec, Rng};
 
 use crate::args::SynthSpec;
-
-/// splitmix64: deterministic, good enough for benchmark data.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Rng {
-        Rng(seed ^ 0x5851_f42d_4c95_7f2d)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [-1, 1).
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
-
-    pub fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
-        (0..n).map(|_| scale * self.uniform()).collect()
-    }
-}
 
 /// Checks the sizes against tme-core's caps before allocating anything, so that a huge
 /// request is one clear error instead of an allocation failure.
@@ -87,19 +59,6 @@ fn check(spec: &SynthSpec) -> Result<(usize, usize), String> {
     Ok((p, c))
 }
 
-/// A random symmetric positive definite matrix: A A^T / n + 0.5 I.
-fn spd(rng: &mut Rng, n: usize) -> Vec<f64> {
-    let a = rng.vec(n * n, 1.0);
-    let mut s = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..n {
-            let dot: f64 = (0..n).map(|t| a[i * n + t] * a[j * n + t]).sum();
-            s[i * n + j] = dot / n as f64 + if i == j { 0.5 } else { 0.0 };
-        }
-    }
-    s
-}
-
 /// The bytes of a random tme model file for `spec`.
 ///
 /// Every factor entry is uniform in [-s, s) with s chosen so that a folded weight has
@@ -113,69 +72,30 @@ pub fn model_bytes(spec: &SynthSpec, seed: u64) -> Result<Vec<u8>, String> {
     let modes = shape.len() as f64;
     let scale = |rank: usize| 3f64.sqrt() * ((p * rank) as f64).powf(-0.5 / modes);
 
-    let mut tensors: Vec<(String, Vec<usize>, Vec<f64>)> = Vec::new();
-    tensors.push(("input.mean".into(), shape.clone(), rng.vec(p, 1.0)));
-    tensors.push(("gate.bias".into(), vec![k], rng.vec(k, 0.5)));
+    let mut file = FileSpec::new("tme", shape, k, d_out);
+    file.set_meta("producer", "tme-bench --synthetic");
+    file.push_f64("input.mean", shape, &rng.vec(p));
+    file.push_f64("gate.bias", &[k], &rng.scaled_vec(k, 0.5));
     for (d, &dim) in shape.iter().enumerate() {
         let r = spec.gate_rank;
-        tensors.push((
-            format!("gate.factor.{d}"),
-            vec![k, r, dim],
-            rng.vec(k * r * dim, scale(r)),
-        ));
+        let values = rng.scaled_vec(k * r * dim, scale(r));
+        file.push_f64(&format!("gate.factor.{d}"), &[k, r, dim], &values);
     }
     for e in 0..k {
         let r = spec.rank;
-        tensors.push((format!("expert.{e}.bias"), vec![d_out], rng.vec(d_out, 1.0)));
+        file.push_f64(&format!("expert.{e}.bias"), &[d_out], &rng.vec(d_out));
         for (d, &dim) in shape.iter().enumerate() {
-            tensors.push((
-                format!("expert.{e}.factor.{d}"),
-                vec![d_out, r, dim],
-                rng.vec(d_out * r * dim, scale(r)),
-            ));
+            let values = rng.scaled_vec(d_out * r * dim, scale(r));
+            file.push_f64(&format!("expert.{e}.factor.{d}"), &[d_out, r, dim], &values);
         }
-        tensors.push((
-            format!("expert.{e}.covariance"),
-            vec![d_out, d_out],
-            spd(&mut rng, d_out),
-        ));
+        let covariance = random_spd(&mut rng, d_out, 0.5);
+        file.push_f64(
+            &format!("expert.{e}.covariance"),
+            &[d_out, d_out],
+            &covariance,
+        );
     }
-
-    let encoded: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
-        .into_iter()
-        .map(|(name, shape, values)| {
-            let bytes = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-            (name, shape, bytes)
-        })
-        .collect();
-    let views = encoded
-        .iter()
-        .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F64, shape.clone(), bytes).map(|v| (name.as_str(), v))
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| format!("building the synthetic model: {e}"))?;
-    let input_shape = format!(
-        "[{}]",
-        shape
-            .iter()
-            .map(usize::to_string)
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    let metadata: HashMap<String, String> = [
-        ("format", "tme".to_string()),
-        ("format_version", "1".to_string()),
-        ("model", "tme".to_string()),
-        ("input_shape", input_shape),
-        ("n_experts", k.to_string()),
-        ("n_outputs", d_out.to_string()),
-        ("producer", "tme-bench --synthetic".to_string()),
-    ]
-    .into_iter()
-    .map(|(key, v)| (key.to_string(), v))
-    .collect();
-    serialize(views, Some(metadata)).map_err(|e| format!("serializing the synthetic model: {e}"))
+    Ok(file.to_bytes())
 }
 
 #[cfg(test)]

@@ -3,12 +3,11 @@
 //!
 //! Run with `cargo run --release -p tme-core --example latency`.
 
-use std::collections::HashMap;
 use std::hint::black_box;
 use std::time::Instant;
 
-use safetensors::{serialize, tensor::TensorView, Dtype};
 use tme_core::{Kernel, Model, Parallelism, Predictor};
+use tme_testkit::{FileSpec, Rng};
 
 const SHAPE: [usize; 2] = [8, 40];
 const K: usize = 6;
@@ -16,73 +15,34 @@ const D_OUT: usize = 6;
 const RANK: usize = 2;
 const CALLS: usize = 200_000;
 
-/// A small xorshift generator: deterministic values in [-1, 1).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
-    fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
-        (0..n).map(|_| scale * self.next()).collect()
-    }
-}
-
+/// The model file: random factors (a fixed stream, the same every run), diagonal
+/// covariances.
 fn model_bytes() -> Vec<u8> {
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
-    let mut tensors: Vec<(String, Vec<usize>, Vec<f64>)> = Vec::new();
-    tensors.push(("input.mean".into(), SHAPE.to_vec(), rng.vec(320, 1.0)));
-    tensors.push(("gate.bias".into(), vec![K], rng.vec(K, 1.0)));
+    let mut rng = Rng::from_state(0x9e37_79b9_7f4a_7c15);
+    let mut file = FileSpec::new("tme", &SHAPE, K, D_OUT);
+    file.push_f64("input.mean", &SHAPE, &rng.vec(320));
+    file.push_f64("gate.bias", &[K], &rng.vec(K));
     for (d, &dim) in SHAPE.iter().enumerate() {
-        tensors.push((
-            format!("gate.factor.{d}"),
-            vec![K, RANK, dim],
-            rng.vec(K * RANK * dim, 0.3),
-        ));
+        let values = rng.scaled_vec(K * RANK * dim, 0.3);
+        file.push_f64(&format!("gate.factor.{d}"), &[K, RANK, dim], &values);
     }
     for k in 0..K {
-        tensors.push((format!("expert.{k}.bias"), vec![D_OUT], rng.vec(D_OUT, 1.0)));
+        file.push_f64(&format!("expert.{k}.bias"), &[D_OUT], &rng.vec(D_OUT));
         for (d, &dim) in SHAPE.iter().enumerate() {
-            tensors.push((
-                format!("expert.{k}.factor.{d}"),
-                vec![D_OUT, RANK, dim],
-                rng.vec(D_OUT * RANK * dim, 0.3),
-            ));
+            let values = rng.scaled_vec(D_OUT * RANK * dim, 0.3);
+            file.push_f64(
+                &format!("expert.{k}.factor.{d}"),
+                &[D_OUT, RANK, dim],
+                &values,
+            );
         }
         let mut cov = vec![0.0; D_OUT * D_OUT];
         for i in 0..D_OUT {
             cov[i * D_OUT + i] = 0.1 + 0.01 * k as f64;
         }
-        tensors.push((format!("expert.{k}.covariance"), vec![D_OUT, D_OUT], cov));
+        file.push_f64(&format!("expert.{k}.covariance"), &[D_OUT, D_OUT], &cov);
     }
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
-        .into_iter()
-        .map(|(n, s, v)| (n, s, v.iter().flat_map(|x| x.to_le_bytes()).collect()))
-        .collect();
-    let views: Vec<(&str, TensorView<'_>)> = bytes
-        .iter()
-        .map(|(n, s, b)| {
-            (
-                n.as_str(),
-                TensorView::new(Dtype::F64, s.clone(), b).expect("view"),
-            )
-        })
-        .collect();
-    let metadata: HashMap<String, String> = [
-        ("format", "tme"),
-        ("format_version", "1"),
-        ("model", "tme"),
-        ("input_shape", "[8, 40]"),
-        ("n_experts", "6"),
-        ("n_outputs", "6"),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v.to_string()))
-    .collect();
-    serialize(views, Some(metadata)).expect("serialize")
+    file.to_bytes()
 }
 
 fn report(label: &str, mut ns: Vec<u64>) {
@@ -119,8 +79,8 @@ fn main() -> Result<(), tme_core::Error> {
         p,
         model.n_columns()
     );
-    let mut rng = Rng(42);
-    let x = rng.vec(p, 1.0);
+    let mut rng = Rng::from_state(42);
+    let x = rng.vec(p);
     let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
     let mut y = vec![0.0; D_OUT];
     let mut y32 = vec![0.0f32; D_OUT];
@@ -163,7 +123,7 @@ fn main() -> Result<(), tme_core::Error> {
     }
 
     let n = 10_000;
-    let xs = rng.vec(n * p, 1.0);
+    let xs = rng.vec(n * p);
     let mut ys = vec![0.0; n * D_OUT];
     let mut best = f64::INFINITY;
     for _ in 0..5 {

@@ -5,7 +5,7 @@ use std::fmt;
 use std::io;
 use std::path::PathBuf;
 
-use crate::model::ModelKind;
+use crate::parts::ModelKind;
 
 /// Everything that can go wrong in this crate.
 ///

@@ -4,51 +4,37 @@
 //!
 //! # Example
 //!
-//! Build the bytes of a small tme model file (a gate and two experts on 2 x 3 inputs),
-//! load it, and predict one sample:
+//! Build the bytes of a small tme model file (a gate and two experts on 2 x 3 inputs)
+//! with the workspace's test-support crate `tme_testkit`, load it, and predict one
+//! sample:
 //!
 //! ```
-//! use std::collections::HashMap;
-//! use safetensors::{serialize, tensor::TensorView, Dtype};
 //! use tme_core::{Model, ModelKind, Predictor};
+//! use tme_testkit::FileSpec;
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let le = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+//! // The required metadata: kind, input shape, K = 2 experts, D_out = 1 output.
+//! let mut file = FileSpec::new("tme", &[2, 3], 2, 1);
 //! // name, shape, values (C order)
-//! let tensors: Vec<(&str, Vec<usize>, Vec<u8>)> = vec![
+//! file
 //!     // A gate with zero weights: g = softmax([0, 0]) = [0.5, 0.5].
-//!     ("gate.bias", vec![2], le(&[0.0, 0.0])),
-//!     ("gate.factor.0", vec![2, 1, 2], le(&[0.0; 4])),
-//!     ("gate.factor.1", vec![2, 1, 3], le(&[0.0; 6])),
+//!     .push_f64("gate.bias", &[2], &[0.0, 0.0])
+//!     .push_f64("gate.factor.0", &[2, 1, 2], &[0.0; 4])
+//!     .push_f64("gate.factor.1", &[2, 1, 3], &[0.0; 6])
 //!     // Expert 0: mu = 1 + sum of the first row of x (rank 1: [1, 0] o [1, 1, 1]).
-//!     ("expert.0.bias", vec![1], le(&[1.0])),
-//!     ("expert.0.factor.0", vec![1, 1, 2], le(&[1.0, 0.0])),
-//!     ("expert.0.factor.1", vec![1, 1, 3], le(&[1.0, 1.0, 1.0])),
-//!     ("expert.0.covariance", vec![1, 1], le(&[0.1])),
+//!     .push_f64("expert.0.bias", &[1], &[1.0])
+//!     .push_f64("expert.0.factor.0", &[1, 1, 2], &[1.0, 0.0])
+//!     .push_f64("expert.0.factor.1", &[1, 1, 3], &[1.0, 1.0, 1.0])
+//!     .push_f64("expert.0.covariance", &[1, 1], &[0.1])
 //!     // Expert 1: mu = -1 (zero weights).
-//!     ("expert.1.bias", vec![1], le(&[-1.0])),
-//!     ("expert.1.factor.0", vec![1, 1, 2], le(&[0.0, 0.0])),
-//!     ("expert.1.factor.1", vec![1, 1, 3], le(&[0.0, 0.0, 0.0])),
-//!     ("expert.1.covariance", vec![1, 1], le(&[0.1])),
-//! ];
-//! let views = tensors
-//!     .iter()
-//!     .map(|(name, shape, bytes)| Ok((*name, TensorView::new(Dtype::F64, shape.clone(), bytes)?)))
-//!     .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()?;
-//! let metadata: HashMap<String, String> = [
-//!     ("format", "tme"),
-//!     ("format_version", "1"),
-//!     ("model", "tme"),
-//!     ("input_shape", "[2, 3]"),
-//!     ("n_experts", "2"),
-//!     ("n_outputs", "1"),
-//! ]
-//! .into_iter()
-//! .map(|(k, v)| (k.to_string(), v.to_string()))
-//! .collect();
-//! let file: Vec<u8> = serialize(views, Some(metadata))?;
+//!     .push_f64("expert.1.bias", &[1], &[-1.0])
+//!     .push_f64("expert.1.factor.0", &[1, 1, 2], &[0.0, 0.0])
+//!     .push_f64("expert.1.factor.1", &[1, 1, 3], &[0.0, 0.0, 0.0])
+//!     .push_f64("expert.1.covariance", &[1, 1], &[0.1]);
+//! // Written by the safetensors serializer, as the Python writer writes it.
+//! let bytes: Vec<u8> = file.to_bytes();
 //!
-//! let model = Model::from_bytes(&file)?;
+//! let model = Model::from_bytes(&bytes)?;
 //! assert_eq!(model.kind(), ModelKind::Tme);
 //! assert_eq!((model.n_inputs(), model.n_experts(), model.n_outputs()), (6, 2, 1));
 //!
@@ -101,14 +87,17 @@ mod files;
 mod finite;
 mod format;
 mod kernel;
+pub mod limits;
 mod model;
 pub mod naive;
+mod parts;
 mod predict;
 
 pub use error::{Error, FormatError, FormatErrorKind, Length};
-pub use format::{check_model_size, limits, ModelFile};
+pub use format::{check_model_size, ModelFile};
 pub use kernel::Kernel;
-pub use model::{CpFactors, Expert, Gate, Model, ModelKind};
+pub use model::Model;
+pub use parts::{CpFactors, Expert, Gate, ModelKind};
 pub use predict::{Parallelism, Predictor};
 
 /// The version of this crate, as written in its Cargo.toml.

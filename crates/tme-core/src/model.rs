@@ -9,186 +9,28 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use crate::error::Error;
-use crate::format::{self, dense_columns, ModelFile};
+use crate::format::{self, ModelFile};
 use crate::kernel::{round_up, AlignedBuf, LANES_F32, LANES_F64};
+use crate::parts::{CpFactors, Expert, Gate, ModelKind};
 
-/// The three kinds of model a file can hold.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum ModelKind {
-    /// Tensor-variate mixture of experts: a gate over K tensor ridge regression experts.
-    Tme,
-    /// Tensor ridge regression: one expert, no gate (the K = 1 case of tme).
-    Trr,
-    /// Tensor logistic regression: the gate alone, a K-class classifier.
-    Tlr,
-}
-
-impl ModelKind {
-    /// The name used in the file's `model` metadata (`"tme"`, `"trr"`, `"tlr"`).
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ModelKind::Tme => "tme",
-            ModelKind::Trr => "trr",
-            ModelKind::Tlr => "tlr",
-        }
-    }
-}
-
-impl fmt::Display for ModelKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-/// A group of CP tensors sharing one rank: the K gate tensors, or the D_out weight
-/// tensors of one expert. Tensor `t` is sum_r a_r^(0) o a_r^(1) o ... o a_r^(D-1), with
-/// a_r^(d) = `vector(d, t, r)`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CpFactors {
-    n_tensors: usize,
-    rank: usize,
-    input_shape: Vec<usize>,
-    /// factors[d] has shape (n_tensors, rank, input_shape[d]), C order.
-    factors: Vec<Vec<f64>>,
-}
-
-impl CpFactors {
-    pub(crate) fn new(
-        n_tensors: usize,
-        rank: usize,
-        input_shape: Vec<usize>,
-        factors: Vec<Vec<f64>>,
-    ) -> CpFactors {
-        CpFactors {
-            n_tensors,
-            rank,
-            input_shape,
-            factors,
-        }
-    }
-
-    /// Number of tensors in the group (K for the gate, D_out for an expert).
-    pub fn n_tensors(&self) -> usize {
-        self.n_tensors
-    }
-
-    /// The CP rank R shared by every tensor and mode of the group.
-    pub fn rank(&self) -> usize {
-        self.rank
-    }
-
-    /// Number of modes D.
-    pub fn n_modes(&self) -> usize {
-        self.input_shape.len()
-    }
-
-    /// The input shape (I_0, ..., I_{D-1}).
-    pub fn input_shape(&self) -> &[usize] {
-        &self.input_shape
-    }
-
-    /// Factor tensor `d` as stored in the file: shape (n_tensors, rank, I_d), C order.
-    /// `None` if `d >= n_modes()`.
-    pub fn factor(&self, d: usize) -> Option<&[f64]> {
-        self.factors.get(d).map(Vec::as_slice)
-    }
-
-    /// The mode-`d` vector of rank-one term `r` of tensor `t` (length I_d), or `None`
-    /// if an index is out of range.
-    pub fn vector(&self, d: usize, t: usize, r: usize) -> Option<&[f64]> {
-        if t >= self.n_tensors || r >= self.rank {
-            return None;
-        }
-        let dim = *self.input_shape.get(d)?;
-        let start = (t * self.rank + r) * dim;
-        self.factors.get(d)?.get(start..start + dim)
-    }
-}
-
-/// The gate (tme) or the classifier (tlr): logits `a_k = bias_k + <V_k, x - m>`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Gate {
-    bias: Vec<f64>,
-    factors: CpFactors,
-}
-
-impl Gate {
-    pub(crate) fn new(bias: Vec<f64>, factors: CpFactors) -> Gate {
-        Gate { bias, factors }
-    }
-
-    /// The K biases.
-    pub fn bias(&self) -> &[f64] {
-        &self.bias
-    }
-
-    /// The K CP tensors V_k.
-    pub fn factors(&self) -> &CpFactors {
-        &self.factors
-    }
-
-    /// The gate rank R_g.
-    pub fn rank(&self) -> usize {
-        self.factors.rank()
-    }
-}
-
-/// One expert: means `mu_j = bias_j + <W_j, x - m>` and an optional noise covariance.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Expert {
-    bias: Vec<f64>,
-    factors: CpFactors,
-    covariance: Option<Vec<f64>>,
-}
-
-impl Expert {
-    pub(crate) fn new(bias: Vec<f64>, factors: CpFactors, covariance: Option<Vec<f64>>) -> Expert {
-        Expert {
-            bias,
-            factors,
-            covariance,
-        }
-    }
-
-    /// The D_out biases.
-    pub fn bias(&self) -> &[f64] {
-        &self.bias
-    }
-
-    /// The D_out CP tensors W_j.
-    pub fn factors(&self) -> &CpFactors {
-        &self.factors
-    }
-
-    /// The expert's rank R_k.
-    pub fn rank(&self) -> usize {
-        self.factors.rank()
-    }
-
-    /// The noise covariance Sigma_k (D_out x D_out, row-major), exactly symmetric and
-    /// positive definite; required for tme, optional for trr.
-    pub fn covariance(&self) -> Option<&[f64]> {
-        self.covariance.as_deref()
-    }
-}
-
-/// The folded form used for prediction: one weight matrix for gate and experts.
+/// The folded form used for prediction: one weight matrix W (P x C) for gate and
+/// experts, gate columns first (K), then expert k's output j at K + k*D_out + j.
 #[derive(Clone)]
 pub(crate) struct Dense {
-    /// C: gate columns first (K), then expert k output j at K + k*D_out + j.
+    /// C, the number of columns.
     pub n_columns: usize,
-    /// Row length of `w64` (C rounded up to a 256-bit vector of f64).
-    pub stride64: usize,
-    /// W, P x stride64, row-major, padding columns zero.
-    pub w64: AlignedBuf<f64>,
-    /// bias - W^T m, length C.
-    pub bias64: Vec<f64>,
-    /// Row length of `w32`.
-    pub stride32: usize,
-    /// W rounded to f32, P x stride32, row-major.
-    pub w32: AlignedBuf<f32>,
-    /// The bias as in the file (the f32 path centres x explicitly), length C.
-    pub bias_raw: Vec<f64>,
+    /// Row length of `weights`: C rounded up to a 256-bit vector of f64.
+    pub stride: usize,
+    /// W, row-major, P rows of `stride` values, the padding columns zero.
+    pub weights: AlignedBuf<f64>,
+    /// bias - W^T m (m the input centering), length C: the f64 paths read x as it is.
+    pub centred_bias: Vec<f64>,
+    /// Row length of `weights_f32`.
+    pub stride_f32: usize,
+    /// W rounded to f32, P rows of `stride_f32` values.
+    pub weights_f32: AlignedBuf<f32>,
+    /// The bias as in the file, length C: the f32 path centres x itself, in f64.
+    pub file_bias: Vec<f64>,
 }
 
 /// A validated tme, trr or tlr model with its weights folded for prediction.
@@ -405,50 +247,50 @@ fn fold(parsed: &ModelFile) -> Dense {
     let p = parsed.n_inputs;
     let k = parsed.n_experts;
     let n_out = parsed.n_outputs;
-    let n_columns = dense_columns(parsed.kind, k, n_out);
-    let stride64 = round_up(n_columns, LANES_F64);
-    let stride32 = round_up(n_columns, LANES_F32);
-    let mut w64 = AlignedBuf::<f64>::zeroed(p * stride64);
-    let mut bias_raw = vec![0.0; n_columns];
+    let n_columns = parsed.kind.folded_columns(k, n_out);
+    let stride = round_up(n_columns, LANES_F64);
+    let stride_f32 = round_up(n_columns, LANES_F32);
+    let mut weights = AlignedBuf::<f64>::zeroed(p * stride);
+    let mut file_bias = vec![0.0; n_columns];
     let (mut dense, mut prefix, mut next) = (vec![0.0; p], Vec::new(), Vec::new());
-    let w = w64.as_mut_slice();
+    let w = weights.as_mut_slice();
     let mut col = 0;
     let mut put = |factors: &CpFactors, t: usize, col: usize, w: &mut [f64]| {
         fold_tensor(factors, t, &mut dense, &mut prefix, &mut next);
-        for (row, &v) in w.chunks_exact_mut(stride64).zip(&dense) {
+        for (row, &v) in w.chunks_exact_mut(stride).zip(&dense) {
             row[col] = v;
         }
     };
     if let Some(gate) = &parsed.gate {
         for t in 0..k {
             put(gate.factors(), t, col, w);
-            bias_raw[col] = gate.bias()[t];
+            file_bias[col] = gate.bias()[t];
             col += 1;
         }
     }
     for expert in &parsed.experts {
         for j in 0..n_out {
             put(expert.factors(), j, col, w);
-            bias_raw[col] = expert.bias()[j];
+            file_bias[col] = expert.bias()[j];
             col += 1;
         }
     }
     debug_assert_eq!(col, n_columns);
 
-    let mut bias64 = bias_raw.clone();
+    let mut centred_bias = file_bias.clone();
     if let Some(m) = &parsed.input_mean {
-        for (row, &mp) in w.chunks_exact(stride64).zip(m) {
-            for (bc, &wc) in bias64.iter_mut().zip(row) {
+        for (row, &mp) in w.chunks_exact(stride).zip(m) {
+            for (bc, &wc) in centred_bias.iter_mut().zip(row) {
                 *bc -= wc * mp;
             }
         }
     }
 
-    let mut w32 = AlignedBuf::<f32>::zeroed(p * stride32);
-    for (r32, r64) in w32
+    let mut weights_f32 = AlignedBuf::<f32>::zeroed(p * stride_f32);
+    for (r32, r64) in weights_f32
         .as_mut_slice()
-        .chunks_exact_mut(stride32)
-        .zip(w.chunks_exact(stride64))
+        .chunks_exact_mut(stride_f32)
+        .zip(w.chunks_exact(stride))
     {
         for (a32, &a64) in r32.iter_mut().zip(&r64[..n_columns]) {
             *a32 = a64 as f32;
@@ -457,12 +299,12 @@ fn fold(parsed: &ModelFile) -> Dense {
 
     Dense {
         n_columns,
-        stride64,
-        w64,
-        bias64,
-        stride32,
-        w32,
-        bias_raw,
+        stride,
+        weights,
+        centred_bias,
+        stride_f32,
+        weights_f32,
+        file_bias,
     }
 }
 
@@ -482,22 +324,5 @@ mod tests {
         // W[i, j] = 1*[1,10,100][j] * [1,2][i] + [-1,0.5][i] * [3,0,-2][j]
         let expected = [1.0 - 3.0, 10.0, 100.0 + 2.0, 2.0 + 1.5, 20.0, 200.0 - 1.0];
         assert_eq!(w, expected);
-    }
-
-    #[test]
-    fn vector_indexing_checks_bounds() {
-        let cp = CpFactors::new(2, 1, vec![3], vec![vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]);
-        assert_eq!(cp.vector(0, 1, 0), Some(&[4.0, 5.0, 6.0][..]));
-        assert_eq!(cp.vector(0, 2, 0), None);
-        assert_eq!(cp.vector(0, 0, 1), None);
-        assert_eq!(cp.vector(1, 0, 0), None);
-        assert_eq!(cp.factor(0).map(<[f64]>::len), Some(6));
-    }
-
-    #[test]
-    fn kind_names_round_trip() {
-        for k in [ModelKind::Tme, ModelKind::Trr, ModelKind::Tlr] {
-            assert_eq!(k.to_string(), k.as_str());
-        }
     }
 }

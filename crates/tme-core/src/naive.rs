@@ -7,17 +7,11 @@
 //!
 //! ```
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! # use safetensors::{serialize, tensor::TensorView, Dtype};
-//! # let le = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-//! # let (bias, factor) = (le(&[0.5]), le(&[1.0, -1.0]));
-//! # let tensors = vec![
-//! #     ("expert.0.bias", TensorView::new(Dtype::F64, vec![1], &bias)?),
-//! #     ("expert.0.factor.0", TensorView::new(Dtype::F64, vec![1, 1, 2], &factor)?),
-//! # ];
-//! # let meta = [("format", "tme"), ("format_version", "1"), ("model", "trr"),
-//! #     ("input_shape", "[2]"), ("n_experts", "1"), ("n_outputs", "1")]
-//! #     .map(|(k, v)| (k.to_string(), v.to_string())).into_iter().collect();
-//! # let model = tme_core::Model::from_bytes(&serialize(tensors, Some(meta))?)?;
+//! # // trr on 2 inputs: y = 0.5 + x0 - x1
+//! # let mut file = tme_testkit::FileSpec::new("trr", &[2], 1, 1);
+//! # file.push_f64("expert.0.bias", &[1], &[0.5])
+//! #     .push_f64("expert.0.factor.0", &[1, 1, 2], &[1.0, -1.0]);
+//! # let model = tme_core::Model::from_bytes(&file.to_bytes())?;
 //! // y = 0.5 + 1 * x0 - 1 * x1
 //! assert_eq!(tme_core::naive::predict(&model, &[3.0, 1.0])?, vec![2.5]);
 //! # Ok(())
@@ -25,7 +19,8 @@
 //! ```
 
 use crate::error::Error;
-use crate::model::{CpFactors, Model, ModelKind};
+use crate::model::Model;
+use crate::parts::{CpFactors, ModelKind};
 
 /// `<T_t, x>` for tensor `t` of `factors` and a flattened sample `x` (C order): the sum
 /// over all multi-indices `(i_0, ..., i_{D-1})` of `x[i_0, ..., i_{D-1}]` times

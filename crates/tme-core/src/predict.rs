@@ -9,7 +9,8 @@ use faer::{Accum, MatMut, MatRef, Par};
 use crate::error::{Error, Length};
 use crate::finite::{all_finite, first_non_finite};
 use crate::kernel::{clear_upper_vector_state, gemv_f32, gemv_f64, round_up, Kernel, LANES_F64};
-use crate::model::{Model, ModelKind};
+use crate::model::Model;
+use crate::parts::ModelKind;
 
 /// How many threads a batch call may use.
 ///
@@ -94,17 +95,11 @@ fn mix(model: &Model, z: &[f64], g: &mut [f64], y: &mut [f64]) {
 ///
 /// ```
 /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
-/// # use safetensors::{serialize, tensor::TensorView, Dtype};
-/// # let le = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-/// # let (bias, factor) = (le(&[0.5]), le(&[1.0, -1.0]));
-/// # let tensors = vec![
-/// #     ("expert.0.bias", TensorView::new(Dtype::F64, vec![1], &bias)?),
-/// #     ("expert.0.factor.0", TensorView::new(Dtype::F64, vec![1, 1, 2], &factor)?),
-/// # ];
-/// # let meta = [("format", "tme"), ("format_version", "1"), ("model", "trr"),
-/// #     ("input_shape", "[2]"), ("n_experts", "1"), ("n_outputs", "1")]
-/// #     .map(|(k, v)| (k.to_string(), v.to_string())).into_iter().collect();
-/// # let model = tme_core::Model::from_bytes(&serialize(tensors, Some(meta))?)?;
+/// # // trr on 2 inputs: y = 0.5 + x0 - x1
+/// # let mut file = tme_testkit::FileSpec::new("trr", &[2], 1, 1);
+/// # file.push_f64("expert.0.bias", &[1], &[0.5])
+/// #     .push_f64("expert.0.factor.0", &[1, 1, 2], &[1.0, -1.0]);
+/// # let model = tme_core::Model::from_bytes(&file.to_bytes())?;
 /// use tme_core::Predictor;
 /// let mut predictor = Predictor::new(model);
 /// let x = vec![0.5; predictor.model().n_inputs()];
@@ -120,15 +115,15 @@ fn mix(model: &Model, z: &[f64], g: &mut [f64], y: &mut [f64]) {
 pub struct Predictor {
     model: Arc<Model>,
     kernel: Kernel,
-    /// Column values (f64), length stride64.
-    z: Vec<f64>,
-    /// Column values of the f32 kernel, length stride32.
-    z32: Vec<f32>,
-    /// The centred sample for the f32 path (empty when the model has no input mean).
-    x32: Vec<f32>,
-    g: Vec<f64>,
-    y: Vec<f64>,
-    cov: Vec<f64>,
+    /// z = W^T x + bias, one value per column of the folded weights (padded).
+    columns: Vec<f64>,
+    /// The same from the f32 kernel.
+    columns_f32: Vec<f32>,
+    /// x - m in f32, for the f32 path (empty when the model has no input mean).
+    centred_f32: Vec<f32>,
+    gate: Vec<f64>,
+    prediction: Vec<f64>,
+    covariance: Vec<f64>,
 }
 
 impl Predictor {
@@ -137,7 +132,7 @@ impl Predictor {
     pub fn new(model: impl Into<Arc<Model>>) -> Predictor {
         let model = model.into();
         let dense = &model.dense;
-        let n_x32 = if model.input_mean().is_some() {
+        let n_centred = if model.input_mean().is_some() {
             model.n_inputs()
         } else {
             0
@@ -149,12 +144,12 @@ impl Predictor {
         };
         Predictor {
             kernel: Kernel::detect(),
-            z: vec![0.0; dense.stride64.max(dense.stride32)],
-            z32: vec![0.0; dense.stride32],
-            x32: vec![0.0; n_x32],
-            g: vec![0.0; model.n_experts()],
-            y: vec![0.0; model.prediction_len()],
-            cov: vec![0.0; n_cov],
+            columns: vec![0.0; dense.stride.max(dense.stride_f32)],
+            columns_f32: vec![0.0; dense.stride_f32],
+            centred_f32: vec![0.0; n_centred],
+            gate: vec![0.0; model.n_experts()],
+            prediction: vec![0.0; model.prediction_len()],
+            covariance: vec![0.0; n_cov],
             model,
         }
     }
@@ -183,10 +178,10 @@ impl Predictor {
         &self.model
     }
 
-    fn check_x(&self, x: usize) -> Result<(), Error> {
+    fn check_x_len(&self, len: usize) -> Result<(), Error> {
         let p = self.model.n_inputs();
-        if x != p {
-            return Err(Error::shape("x", p, x));
+        if len != p {
+            return Err(Error::shape("x", p, len));
         }
         Ok(())
     }
@@ -219,19 +214,19 @@ impl Predictor {
         operation: &'static str,
     ) -> Result<(), Error> {
         let dense = &self.model.dense;
-        let padded = round_up(cols, LANES_F64).min(dense.stride64);
+        let padded = round_up(cols, LANES_F64).min(dense.stride);
         gemv_f64(
             self.kernel,
-            dense.w64.as_slice(),
-            dense.stride64,
+            dense.weights.as_slice(),
+            dense.stride,
             padded,
             x,
-            &mut self.z,
+            &mut self.columns,
         );
-        for (zc, &bc) in self.z[..cols].iter_mut().zip(&dense.bias64) {
+        for (zc, &bc) in self.columns[..cols].iter_mut().zip(&dense.centred_bias) {
             *zc += bc;
         }
-        if !all_finite(&self.z[..cols]) {
+        if !all_finite(&self.columns[..cols]) {
             return Err(Self::non_finite_error(x, operation));
         }
         Ok(())
@@ -240,8 +235,13 @@ impl Predictor {
     /// Gate and prediction into the scratch buffers, checked finite.
     fn forward(&mut self, x: &[f64], operation: &'static str) -> Result<(), Error> {
         self.columns_f64(x, self.model.dense.n_columns, operation)?;
-        mix(&self.model, &self.z, &mut self.g, &mut self.y);
-        if !all_finite(&self.y) {
+        mix(
+            &self.model,
+            &self.columns,
+            &mut self.gate,
+            &mut self.prediction,
+        );
+        if !all_finite(&self.prediction) {
             return Err(Error::Overflow { operation });
         }
         Ok(())
@@ -251,18 +251,18 @@ impl Predictor {
     /// receives the prediction (length [`Model::prediction_len`]): the gated mean
     /// `sum_k g_k mu_k` for tme, the expert's mean for trr, the class probabilities for tlr.
     pub fn predict(&mut self, x: &[f64], y: &mut [f64]) -> Result<(), Error> {
-        self.check_x(x.len())?;
-        Self::check_len("y", self.y.len(), y.len())?;
+        self.check_x_len(x.len())?;
+        Self::check_len("y", self.prediction.len(), y.len())?;
         self.forward(x, "predict")?;
-        y.copy_from_slice(&self.y);
+        y.copy_from_slice(&self.prediction);
         Ok(())
     }
 
     /// The gate probabilities g(x) (length K): softmax of the gate logits for tme and
     /// tlr, `[1.0]` for trr. Computes only the gate's columns.
     pub fn gate(&mut self, x: &[f64], g: &mut [f64]) -> Result<(), Error> {
-        self.check_x(x.len())?;
-        Self::check_len("g", self.g.len(), g.len())?;
+        self.check_x_len(x.len())?;
+        Self::check_len("g", self.gate.len(), g.len())?;
         if self.model.kind() == ModelKind::Trr {
             if let Some((index, value)) = first_non_finite(x) {
                 return Err(Error::NonFinite {
@@ -276,8 +276,8 @@ impl Predictor {
         }
         let k = self.model.n_experts();
         self.columns_f64(x, k, "gate")?;
-        softmax(&self.z[..k], &mut self.g);
-        g.copy_from_slice(&self.g);
+        softmax(&self.columns[..k], &mut self.gate);
+        g.copy_from_slice(&self.gate);
         Ok(())
     }
 
@@ -289,12 +289,12 @@ impl Predictor {
         y: &mut [f64],
         g: &mut [f64],
     ) -> Result<(), Error> {
-        self.check_x(x.len())?;
-        Self::check_len("y", self.y.len(), y.len())?;
-        Self::check_len("g", self.g.len(), g.len())?;
+        self.check_x_len(x.len())?;
+        Self::check_len("y", self.prediction.len(), y.len())?;
+        Self::check_len("g", self.gate.len(), g.len())?;
         self.forward(x, "predict_with_gate")?;
-        y.copy_from_slice(&self.y);
-        g.copy_from_slice(&self.g);
+        y.copy_from_slice(&self.prediction);
+        g.copy_from_slice(&self.gate);
         Ok(())
     }
 
@@ -319,34 +319,34 @@ impl Predictor {
                 },
             });
         }
-        self.check_x(x.len())?;
-        Self::check_len("y", self.y.len(), y.len())?;
-        Self::check_len("cov", self.cov.len(), cov.len())?;
+        self.check_x_len(x.len())?;
+        Self::check_len("y", self.prediction.len(), y.len())?;
+        Self::check_len("cov", self.covariance.len(), cov.len())?;
         self.forward(x, "predict_covariance")?;
         let d = model.n_outputs();
         let k = model.n_experts();
         let offset = if model.kind() == ModelKind::Tme { k } else { 0 };
-        self.cov.fill(0.0);
+        self.covariance.fill(0.0);
         for (e, expert) in model.experts().iter().enumerate() {
-            let gk = self.g[e];
+            let gk = self.gate[e];
             let sigma = expert.covariance().unwrap_or(&[]);
-            let mu = &self.z[offset + e * d..offset + (e + 1) * d];
+            let mu = &self.columns[offset + e * d..offset + (e + 1) * d];
             for i in 0..d {
-                let di = mu[i] - self.y[i];
-                let row = &mut self.cov[i * d..(i + 1) * d];
+                let di = mu[i] - self.prediction[i];
+                let row = &mut self.covariance[i * d..(i + 1) * d];
                 for j in 0..d {
-                    let dj = mu[j] - self.y[j];
+                    let dj = mu[j] - self.prediction[j];
                     row[j] += gk * (sigma[i * d + j] + di * dj);
                 }
             }
         }
-        if !all_finite(&self.cov) {
+        if !all_finite(&self.covariance) {
             return Err(Error::Overflow {
                 operation: "predict_covariance",
             });
         }
-        y.copy_from_slice(&self.y);
-        cov.copy_from_slice(&self.cov);
+        y.copy_from_slice(&self.prediction);
+        cov.copy_from_slice(&self.covariance);
         Ok(())
     }
 
@@ -355,37 +355,41 @@ impl Predictor {
     /// softmax and mixing run in f64, so results stay within about 1e-5 relative of the
     /// f64 path (cancellation in an output can lose more, relative to that output).
     pub fn predict_f32(&mut self, x: &[f32], y: &mut [f32]) -> Result<(), Error> {
-        self.check_x(x.len())?;
-        Self::check_len("y", self.y.len(), y.len())?;
+        self.check_x_len(x.len())?;
+        Self::check_len("y", self.prediction.len(), y.len())?;
         let model = &self.model;
         let dense = &model.dense;
         let xin: &[f32] = match model.input_mean() {
             Some(m) => {
-                for ((c, &xp), &mp) in self.x32.iter_mut().zip(x).zip(m) {
+                for ((c, &xp), &mp) in self.centred_f32.iter_mut().zip(x).zip(m) {
                     *c = (xp as f64 - mp) as f32;
                 }
-                &self.x32
+                &self.centred_f32
             }
             None => x,
         };
         gemv_f32(
             self.kernel,
-            dense.w32.as_slice(),
-            dense.stride32,
-            dense.stride32,
+            dense.weights_f32.as_slice(),
+            dense.stride_f32,
+            dense.stride_f32,
             xin,
-            &mut self.z32,
+            &mut self.columns_f32,
         );
         let c = dense.n_columns;
-        for ((zc, &z32), &bc) in self.z[..c].iter_mut().zip(&self.z32).zip(&dense.bias_raw) {
+        for ((zc, &z32), &bc) in self.columns[..c]
+            .iter_mut()
+            .zip(&self.columns_f32)
+            .zip(&dense.file_bias)
+        {
             *zc = z32 as f64 + bc;
         }
-        if !all_finite(&self.z[..c]) {
+        if !all_finite(&self.columns[..c]) {
             return Err(Self::non_finite_error(x, "predict_f32"));
         }
-        mix(model, &self.z, &mut self.g, &mut self.y);
+        mix(model, &self.columns, &mut self.gate, &mut self.prediction);
         let fits = self
-            .y
+            .prediction
             .iter()
             .all(|&v| v.is_finite() && v.abs() <= f32::MAX as f64);
         if !fits {
@@ -393,7 +397,7 @@ impl Predictor {
                 operation: "predict_f32",
             });
         }
-        for (o, &v) in y.iter_mut().zip(&self.y) {
+        for (o, &v) in y.iter_mut().zip(&self.prediction) {
             *o = v as f32;
         }
         Ok(())
@@ -403,8 +407,28 @@ impl Predictor {
 /// What a batch call writes per row.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum BatchOutput {
+    /// [`Model::predict_batch`]: the predictions.
     Prediction,
+    /// [`Model::gate_batch`]: the gate probabilities.
     Gate,
+    /// [`Model::predict_proba_batch`]: the class probabilities (a tlr gate's).
+    Proba,
+}
+
+impl BatchOutput {
+    /// The method, as errors name it.
+    fn operation(self) -> &'static str {
+        match self {
+            BatchOutput::Prediction => "predict_batch",
+            BatchOutput::Gate => "gate_batch",
+            BatchOutput::Proba => "predict_proba_batch",
+        }
+    }
+
+    /// Whether the rows are the gate's softmax (of the first K columns only).
+    fn is_gate(self) -> bool {
+        self != BatchOutput::Prediction
+    }
 }
 
 impl Model {
@@ -442,7 +466,7 @@ impl Model {
                 reason: "only a tlr classifier predicts class probabilities (gate_batch gives a tme gate's)",
             });
         }
-        self.batch(xs, probs, "probs", par, BatchOutput::Gate)
+        self.batch(xs, probs, "probs", par, BatchOutput::Proba)
     }
 
     fn batch(
@@ -462,9 +486,10 @@ impl Model {
             });
         }
         let n = xs.len() / p;
-        let row_len = match what {
-            BatchOutput::Prediction => self.prediction_len(),
-            BatchOutput::Gate => self.n_experts(),
+        let row_len = if what.is_gate() {
+            self.n_experts()
+        } else {
+            self.prediction_len()
         };
         match n.checked_mul(row_len) {
             Some(expected) if expected == out.len() => {}
@@ -479,11 +504,8 @@ impl Model {
         if n == 0 {
             return Ok(());
         }
-        let operation = match what {
-            BatchOutput::Prediction => "predict_batch",
-            BatchOutput::Gate => "gate_batch",
-        };
-        if what == BatchOutput::Gate && self.kind() == ModelKind::Trr {
+        let operation = what.operation();
+        if what.is_gate() && self.kind() == ModelKind::Trr {
             // no product to carry a bad input into: scan for it
             if let Some((index, value)) = first_non_finite(xs) {
                 return Err(Error::NonFinite {
@@ -509,12 +531,17 @@ impl Model {
         };
 
         let dense = &self.dense;
-        let cols = match what {
-            BatchOutput::Prediction => dense.n_columns,
-            BatchOutput::Gate => self.n_experts(),
+        let cols = if what.is_gate() {
+            self.n_experts()
+        } else {
+            dense.n_columns
         };
-        let w =
-            MatRef::from_row_major_slice_with_stride(dense.w64.as_slice(), p, cols, dense.stride64);
+        let w = MatRef::from_row_major_slice_with_stride(
+            dense.weights.as_slice(),
+            p,
+            cols,
+            dense.stride,
+        );
         let chunk = n.min(BATCH_ROWS);
         let mut z = vec![0.0; chunk * cols];
         let mut g = vec![0.0; self.n_experts()];
@@ -535,21 +562,20 @@ impl Model {
                 .zip(out_rows.chunks_exact_mut(row_len))
                 .enumerate()
             {
-                for (zc, &bc) in z_row.iter_mut().zip(&dense.bias64) {
+                for (zc, &bc) in z_row.iter_mut().zip(&dense.centred_bias) {
                     *zc += bc;
                 }
                 if !all_finite(z_row) {
                     return Err(row_error(c * chunk + r));
                 }
-                match what {
-                    BatchOutput::Gate => softmax(z_row, o),
-                    BatchOutput::Prediction => {
-                        mix(self, z_row, &mut g, &mut y);
-                        if !all_finite(&y) {
-                            return Err(Error::Overflow { operation });
-                        }
-                        o.copy_from_slice(&y);
+                if what.is_gate() {
+                    softmax(z_row, o);
+                } else {
+                    mix(self, z_row, &mut g, &mut y);
+                    if !all_finite(&y) {
+                        return Err(Error::Overflow { operation });
                     }
+                    o.copy_from_slice(&y);
                 }
             }
         }

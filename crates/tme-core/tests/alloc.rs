@@ -1,14 +1,12 @@
 //! A counting global allocator proves that prediction and the control step allocate
 //! nothing after construction, and that a hostile file cannot make loading allocate much.
 
-mod common;
-
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use common::{model_file, Rng, Spec};
 use tme_core::control::{CommandMapper, ControlConfig, Controller, LowPass};
 use tme_core::{Kernel, Model, Predictor};
+use tme_testkit::{model_file, Rng, Spec};
 
 /// Wraps the system allocator and counts, per thread (the test harness runs tests on
 /// several threads), the allocations and the bytes live and at peak.

@@ -2,16 +2,14 @@
 //! thresholds, gains, limits and holding assistance, the controller's safety behaviour,
 //! and one test per class of configuration error.
 
-mod common;
-
 use std::f64::consts::PI;
 
-use common::{f64_tensor, model_file, FileSpec, Rng, Spec};
 use serde_json::{json, Value};
 use tme_core::control::{
     Command, CommandMapper, ControlConfig, Controller, HoldState, LowPass, MAX_CONFIG_BYTES,
 };
 use tme_core::{limits, Error, Model, Predictor};
+use tme_testkit::{f64_tensor, model_file, FileSpec, Rng, Spec};
 
 // ------------------------------------------------------------------- helpers
 

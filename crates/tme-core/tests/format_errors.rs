@@ -2,10 +2,8 @@
 //! bytes) with one defect and asserts the exact error kind, the tensor or key named,
 //! and that the message gives the expected and the found value.
 
-mod common;
-
-use common::{f32_tensor, f64_tensor, model_file, FileSpec, Spec};
 use tme_core::{limits, Error, FormatError, FormatErrorKind as K, Model, ModelKind};
+use tme_testkit::{f32_tensor, f64_tensor, model_file, FileSpec, Spec};
 
 /// The reference file: tme, input [2, 3], K = 2, D_out = 2, gate rank 2, expert ranks 1 and 2.
 fn base() -> FileSpec {

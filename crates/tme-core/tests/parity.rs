@@ -1,12 +1,11 @@
 //! The fast paths (per-sample predictor with every available kernel, f32 path, batch
 //! GEMM) against the naive evaluator on the CP factors, for random models.
 
-mod common;
 mod tolerance;
 
-use common::{model_file, Rng, Spec};
 use proptest::prelude::*;
 use tme_core::{naive, Error, Kernel, Model, ModelKind, Parallelism, Predictor};
+use tme_testkit::{model_file, Rng, Spec};
 use tolerance::{assert_within, gamma, AbsModel, U32, U64};
 
 fn kernels() -> Vec<Kernel> {
@@ -151,6 +150,7 @@ fn spec_strategy() -> impl Strategy<Value = Spec> {
                     expert_ranks: ranks[..n_experts.min(4)].to_vec(),
                     mean,
                     trr_covariance: trr_cov,
+                    covariance_shift: 0.5,
                     seed,
                 }
             },
@@ -189,6 +189,7 @@ fn wide_and_narrow_models_match_the_naive_evaluator() {
             expert_ranks: (0..k).map(|e| 1 + e % 3).collect(),
             mean: i % 2 == 0,
             trr_covariance: true,
+            covariance_shift: 0.5,
             seed: 1000 + i as u64,
         };
         check_model(&spec, 5);

@@ -1,12 +1,10 @@
 //! A caller's mistakes (wrong lengths, NaN/Inf in a sample, operations a model kind
 //! lacks), loading from disk, and sharing a model between threads.
 
-mod common;
-
 use std::sync::Arc;
 
-use common::{f64_tensor, model_file, FileSpec, Rng, Spec};
 use tme_core::{naive, Error, Length, Model, ModelKind, Parallelism, Predictor};
+use tme_testkit::{f64_tensor, model_file, FileSpec, Rng, Spec};
 
 fn small() -> Model {
     Model::from_bytes(&model_file(&Spec::small_tme()).to_bytes()).unwrap()
@@ -226,6 +224,36 @@ fn overflow_is_an_error_not_an_infinity() {
         .unwrap_err();
     assert!(matches!(err, Error::Overflow { .. }), "{err:?}");
     assert_eq!(ys, [SENTINEL]);
+}
+
+/// A tlr model with huge but finite logits: every batch method names itself in the
+/// overflow error.
+#[test]
+fn batch_overflow_names_the_method() {
+    let mut f = FileSpec::new("tlr", &[4], 2, 0);
+    f.push_f64("gate.bias", &[2], &[0.0, 0.0])
+        .push_f64("gate.factor.0", &[2, 1, 4], &[1.0; 8]);
+    let model = Model::from_bytes(&f.to_bytes()).unwrap();
+    let xs = [f64::MAX; 4];
+    let mut out = [SENTINEL; 2];
+    let par = Parallelism::Sequential;
+    let errors = [
+        model.predict_batch(&xs, &mut out, par),
+        model.gate_batch(&xs, &mut out, par),
+        model.predict_proba_batch(&xs, &mut out, par),
+    ];
+    let operations: Vec<_> = errors
+        .into_iter()
+        .map(|e| match e {
+            Err(Error::Overflow { operation }) => operation,
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(
+        operations,
+        ["predict_batch", "gate_batch", "predict_proba_batch"]
+    );
+    assert_eq!(out, [SENTINEL; 2]);
 }
 
 #[test]

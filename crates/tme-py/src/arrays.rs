@@ -6,8 +6,8 @@ use std::collections::TryReserveError;
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::npyffi::{self, NPY_ARRAY_WRITEABLE};
 use numpy::{
-    IntoPyArray, PyArray1, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
-    PyUntypedArray, PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArrayDescr, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods,
+    PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
@@ -113,23 +113,107 @@ impl<'py> Samples<'py> {
     }
 }
 
+/// Why a value is not an array of real numbers, as [`float64_array`] finds it.
+enum NotReal<'py> {
+    /// `numpy.asarray` raised (a ragged list, an object NumPy cannot read).
+    Unreadable(PyErr),
+    /// `numpy.asarray` returned something that is not an ndarray.
+    NotAnArray,
+    /// The dtype is neither float nor integer (complex, boolean, object, string, ...).
+    Dtype(Bound<'py, PyArrayDescr>),
+}
+
+/// `obj` as a float64, aligned, C-contiguous ndarray: the caller's own array when it
+/// already is one, else one conversion (`numpy.asarray`, a dtype check, then
+/// `numpy.require(..., float64, "CA")`). The shape is the caller's.
+fn float64_array<'py>(
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<Result<Bound<'py, PyArrayDyn<f64>>, NotReal<'py>>> {
+    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if a.is_c_contiguous() && a.is_aligned() {
+            return Ok(Ok(a.clone()));
+        }
+    }
+    static ASARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+    static REQUIRE: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+    let py = obj.py();
+    let array = match obj.cast::<PyUntypedArray>() {
+        Ok(a) => a.clone(),
+        Err(_) => {
+            let asarray = numpy_function(py, &ASARRAY, "asarray")?;
+            let converted = match asarray.call1((obj,)) {
+                Ok(c) => c,
+                Err(cause) => return Ok(Err(NotReal::Unreadable(cause))),
+            };
+            match converted.cast_into::<PyUntypedArray>() {
+                Ok(a) => a,
+                Err(_) => return Ok(Err(NotReal::NotAnArray)),
+            }
+        }
+    };
+    let dtype = array.dtype();
+    if !matches!(dtype.kind(), b'f' | b'i' | b'u') {
+        return Ok(Err(NotReal::Dtype(dtype)));
+    }
+    // `require(..., "CA")`, not `ascontiguousarray`: an unaligned float64 C-contiguous
+    // array is returned as is by the latter, and must be copied to be read as f64s.
+    let require = numpy_function(py, &REQUIRE, "require")?;
+    let converted = require
+        .call1((array, numpy::dtype::<f64>(py), "CA"))?
+        .cast_into::<PyArrayDyn<f64>>()
+        .map_err(|e| PyRuntimeError::new_err(format!("internal error: {e}")))?;
+    Ok(Ok(converted))
+}
+
+/// The error `cause` of `numpy.asarray`, chained to `err`.
+fn caused_by(py: Python<'_>, err: PyErr, cause: PyErr) -> PyErr {
+    err.set_cause(py, Some(cause));
+    err
+}
+
 /// Reads a batch argument: any array-like of real numbers, of shape (n, *input_shape),
-/// (n, P), input_shape or (P,).
-///
-/// A float64, aligned, C-contiguous ndarray is borrowed as is. Anything else (another
-/// dtype, Fortran order, a strided view, a list) is converted once with
-/// `numpy.require(X, numpy.float64, "CA")` (C order, aligned). Complex, boolean, object, string
-/// and other non-real dtypes are an InputError naming the dtype found.
+/// (n, P), input_shape or (P,), read in place or converted once (see
+/// [`float64_array`]). Complex, boolean, object, string and other non-real dtypes are
+/// an InputError naming the dtype found.
 pub(crate) fn samples<'py>(
     obj: &Bound<'py, PyAny>,
     model: &Model,
     argument: &'static str,
 ) -> PyResult<Samples<'py>> {
     let py = obj.py();
-    let (array, shape) = match obj.cast::<PyArrayDyn<f64>>() {
-        Ok(a) if a.is_c_contiguous() && a.is_aligned() => (a.clone(), a.shape().to_vec()),
-        _ => convert(py, obj, argument)?,
+    let array = match float64_array(obj)? {
+        Ok(a) => a,
+        Err(NotReal::Unreadable(cause)) => {
+            let err = input_error(
+                py,
+                format!(
+                    "`{argument}`: expected an array-like of real numbers, found a {} \
+                     that NumPy cannot read as an array: {cause}",
+                    type_name(obj)
+                ),
+            );
+            return Err(caused_by(py, err, cause));
+        }
+        Err(NotReal::NotAnArray) => {
+            return Err(input_error(
+                py,
+                format!(
+                    "`{argument}`: expected an array-like, found {}",
+                    type_name(obj)
+                ),
+            ))
+        }
+        Err(NotReal::Dtype(dtype)) => {
+            return Err(input_error(
+                py,
+                format!(
+                    "`{argument}`: expected real numbers (a float or integer dtype, converted \
+                     to float64), found dtype {dtype}"
+                ),
+            ))
+        }
     };
+    let shape = array.shape().to_vec();
     let Some((n, one)) = read_shape(&shape, model) else {
         return Err(input_error(
             py,
@@ -154,74 +238,16 @@ pub(crate) fn samples<'py>(
     })
 }
 
-/// The conversion path of [`samples`]: `numpy.asarray`, a dtype check, then
-/// `numpy.require(..., float64, "CA")`. Returns the converted array and the
-/// shape before conversion (the caller's own shape, used for every shape check).
-fn convert<'py>(
-    py: Python<'py>,
-    obj: &Bound<'py, PyAny>,
-    argument: &'static str,
-) -> PyResult<(Bound<'py, PyArrayDyn<f64>>, Vec<usize>)> {
-    static ASARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
-    static REQUIRE: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
-    let array = match obj.cast::<PyUntypedArray>() {
-        Ok(a) => a.clone(),
-        Err(_) => {
-            let asarray = numpy_function(py, &ASARRAY, "asarray")?;
-            let converted = asarray.call1((obj,)).map_err(|cause| {
-                let err = input_error(
-                    py,
-                    format!(
-                        "`{argument}`: expected an array-like of real numbers, found a {} \
-                         that NumPy cannot read as an array: {cause}",
-                        type_name(obj)
-                    ),
-                );
-                err.set_cause(py, Some(cause));
-                err
-            })?;
-            converted.cast_into::<PyUntypedArray>().map_err(|_| {
-                input_error(
-                    py,
-                    format!(
-                        "`{argument}`: expected an array-like, found {}",
-                        type_name(obj)
-                    ),
-                )
-            })?
-        }
-    };
-    let dtype = array.dtype();
-    if !matches!(dtype.kind(), b'f' | b'i' | b'u') {
-        return Err(input_error(
-            py,
-            format!(
-                "`{argument}`: expected real numbers (a float or integer dtype, converted \
-                 to float64), found dtype {dtype}"
-            ),
-        ));
-    }
-    let shape = array.shape().to_vec();
-    // `require(..., "CA")`, not `ascontiguousarray`: an unaligned float64 C-contiguous
-    // array is returned as is by the latter, and must be copied to be read as f64s.
-    let require = numpy_function(py, &REQUIRE, "require")?;
-    let converted = require
-        .call1((array, numpy::dtype::<f64>(py), "CA"))?
-        .cast_into::<PyArrayDyn<f64>>()
-        .map_err(|e| PyRuntimeError::new_err(format!("internal error: {e}")))?;
-    Ok((converted, shape))
-}
-
-fn type_name(obj: &Bound<'_, PyAny>) -> String {
+/// The name of an object's type, for error messages (`list`, `ndarray`, ...).
+pub(crate) fn type_name(obj: &Bound<'_, PyAny>) -> String {
     obj.get_type()
         .qualname()
         .map(|n| n.to_string())
         .unwrap_or_else(|_| "object".to_string())
 }
 
-/// Values of a control-loop argument (a frame, activations) of any shape: the caller's
-/// ndarray when it is float64, aligned and C-contiguous, else one conversion with
-/// `numpy.require(obj, numpy.float64, "CA")`.
+/// Values of a control-loop argument (a frame, activations) of any shape, read in place
+/// or converted once (see [`float64_array`]).
 ///
 /// Anything NumPy cannot read as an array of real numbers (None, a string, a ragged
 /// list, complex or boolean values) is a `TypeError`: a control loop is not expected to
@@ -231,50 +257,27 @@ pub(crate) fn loop_values<'py>(
     obj: &Bound<'py, PyAny>,
     argument: &'static str,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let py = obj.py();
-    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
-        if a.is_c_contiguous() && a.is_aligned() {
-            return Ok(a.clone());
-        }
-    }
-    static ASARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
-    static REQUIRE: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
     let type_error = |found: String| {
         PyTypeError::new_err(format!(
             "`{argument}`: expected an array-like of real numbers, found {found}"
         ))
     };
-    let array = match obj.cast::<PyUntypedArray>() {
-        Ok(a) => a.clone(),
-        Err(_) => {
-            let asarray = numpy_function(py, &ASARRAY, "asarray")?;
-            let converted = asarray.call1((obj,)).map_err(|cause| {
-                let err = type_error(format!(
-                    "a {} that NumPy cannot read as an array: {cause}",
-                    type_name(obj)
-                ));
-                err.set_cause(py, Some(cause));
-                err
-            })?;
-            converted
-                .cast_into::<PyUntypedArray>()
-                .map_err(|_| type_error(format!("a {}", type_name(obj))))?
+    match float64_array(obj)? {
+        Ok(a) => Ok(a),
+        Err(NotReal::Unreadable(cause)) => {
+            let err = type_error(format!(
+                "a {} that NumPy cannot read as an array: {cause}",
+                type_name(obj)
+            ));
+            Err(caused_by(obj.py(), err, cause))
         }
-    };
-    let dtype = array.dtype();
-    if !matches!(dtype.kind(), b'f' | b'i' | b'u') {
-        let found = if obj.is_instance_of::<PyUntypedArray>() {
+        Err(NotReal::NotAnArray) => Err(type_error(format!("a {}", type_name(obj)))),
+        Err(NotReal::Dtype(dtype)) => Err(type_error(if obj.is_instance_of::<PyUntypedArray>() {
             format!("an ndarray of dtype {dtype}")
         } else {
             format!("a {} (read by NumPy as dtype {dtype})", type_name(obj))
-        };
-        return Err(type_error(found));
+        })),
     }
-    let require = numpy_function(py, &REQUIRE, "require")?;
-    require
-        .call1((array, numpy::dtype::<f64>(py), "CA"))?
-        .cast_into::<PyArrayDyn<f64>>()
-        .map_err(|e| PyRuntimeError::new_err(format!("internal error: {e}")))
 }
 
 /// Runs `f` on the values of an array checked float64, aligned and C-contiguous (as

@@ -1,5 +1,7 @@
 //! `tme._core` control classes: `ControlConfig`, `LowPassFilter`, `CommandMapper`,
 //! `Controller` and `Command`, thin wrappers of `tme_core::control` (no math here).
+//! `tme.control` builds on them: it turns a dict into JSON text (the core reads only
+//! text), and its `CommandMapper` and `Controller` are subclasses that accept a dict.
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -8,13 +10,12 @@ use numpy::{PyArray1, PyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
-use serde_json::Value;
+use pyo3::types::{PyBytes, PyDict, PyString, PyTuple};
 use tme_core::control as core;
 use tme_core::{Error, Model};
 
-use crate::arrays;
-use crate::errors::{config_error, io_error, Context, FileKind, TmeError};
+use crate::arrays::{self, type_name};
+use crate::errors::{io_error, Context, FileKind, TmeError};
 use crate::gil::release_gil_if_long;
 use crate::predictor::Predictor;
 
@@ -24,141 +25,11 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
-/// A validated control configuration (see `tme.control`).
+/// The Rust value inside `tme.control.ControlConfig` (which documents it).
 #[pyclass(name = "ControlConfig", module = "tme._core", frozen, eq)]
 #[derive(PartialEq)]
 pub struct ControlConfig {
     inner: core::ControlConfig,
-}
-
-/// Nesting depth past which a dict is refused (a real configuration has 3 levels; a
-/// dict that contains itself would otherwise recurse forever).
-const MAX_DICT_DEPTH: usize = 32;
-
-fn join(path: &str, key: &str) -> String {
-    if path.is_empty() {
-        key.to_string()
-    } else {
-        format!("{path}.{key}")
-    }
-}
-
-fn type_name(obj: &Bound<'_, PyAny>) -> String {
-    obj.get_type()
-        .qualname()
-        .map(|n| n.to_string())
-        .unwrap_or_else(|_| "object".to_string())
-}
-
-/// Whether `obj` is a NumPy boolean scalar: an instance of `numpy.bool_`, the name
-/// both NumPy 1 (where the type is called `bool_`) and NumPy 2 (`bool`) provide,
-/// imported once.
-fn is_numpy_bool(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
-    static NUMPY_BOOL: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
-    let numpy_bool = NUMPY_BOOL.import(obj.py(), "numpy", "bool_")?;
-    obj.is_instance(numpy_bool)
-}
-
-/// An integer's repr for an error message, cut after 40 characters.
-fn integer_text(obj: &Bound<'_, PyAny>) -> PyResult<String> {
-    let repr = obj.repr()?.to_str()?.to_string();
-    let mut cut: String = repr.chars().take(40).collect();
-    if cut.len() < repr.len() {
-        cut.push_str("...");
-    }
-    Ok(format!("the integer {cut}"))
-}
-
-/// A Python value as JSON, for `ControlConfig.from_dict`: dicts with str keys, lists,
-/// tuples, str, bool, None, int and float (NumPy scalars included). The error names the
-/// key path of the first value without a JSON form.
-fn json_value(obj: &Bound<'_, PyAny>, path: &str, depth: usize) -> PyResult<Value> {
-    let py = obj.py();
-    let fail = |expected: &str, found: String| {
-        let key = if path.is_empty() { "" } else { path };
-        config_error(
-            py,
-            Error::Config {
-                key: key.to_string(),
-                expected: expected.to_string(),
-                found,
-            }
-            .to_string(),
-        )
-    };
-    if depth > MAX_DICT_DEPTH {
-        return Err(fail(
-            &format!("at most {MAX_DICT_DEPTH} levels of nesting"),
-            "a deeper (or self-containing) structure".to_string(),
-        ));
-    }
-    if obj.is_none() {
-        return Ok(Value::Null);
-    }
-    if let Ok(b) = obj.cast::<PyBool>() {
-        return Ok(Value::Bool(b.is_true()));
-    }
-    // numpy.bool_ is not a Python bool (nor an integer with a usable __index__).
-    if is_numpy_bool(obj)? {
-        return Ok(Value::Bool(obj.is_truthy()?));
-    }
-    if let Ok(s) = obj.cast::<PyString>() {
-        return Ok(Value::String(s.to_str()?.to_string()));
-    }
-    if let Ok(d) = obj.cast::<PyDict>() {
-        let mut map = serde_json::Map::new();
-        for (k, v) in d.iter() {
-            let Ok(key) = k.cast::<PyString>() else {
-                return Err(fail(
-                    "string keys",
-                    format!("the key {} (a {})", k.repr()?, type_name(&k)),
-                ));
-            };
-            let key = key.to_str()?.to_string();
-            let value = json_value(&v, &join(path, &key), depth + 1)?;
-            map.insert(key, value);
-        }
-        return Ok(Value::Object(map));
-    }
-    if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
-        let mut items = Vec::new();
-        for (i, item) in obj.try_iter()?.enumerate() {
-            items.push(json_value(&item?, &format!("{path}[{i}]"), depth + 1)?);
-        }
-        return Ok(Value::Array(items));
-    }
-    let is_float = obj.is_instance_of::<PyFloat>();
-    if !is_float {
-        // int, and anything with __index__ (NumPy integers); bool was taken above.
-        if obj.is_instance_of::<PyInt>() || obj.hasattr("__index__")? {
-            if let Ok(i) = obj.extract::<i64>() {
-                return Ok(Value::from(i));
-            }
-            if let Ok(u) = obj.extract::<u64>() {
-                return Ok(Value::from(u));
-            }
-            // Beyond 64 bits: the nearest float, as JSON reads 1e30 (the validation
-            // then names the range); beyond the float range, an error.
-            return match obj.extract::<f64>() {
-                Ok(x) if x.is_finite() => match serde_json::Number::from_f64(x) {
-                    Some(n) => Ok(Value::Number(n)),
-                    None => Err(fail("a finite number", integer_text(obj)?)),
-                },
-                _ => Err(fail("a finite number", integer_text(obj)?)),
-            };
-        }
-    }
-    if is_float || obj.hasattr("__float__")? {
-        let x: f64 = obj.extract()?;
-        return match serde_json::Number::from_f64(x) {
-            Some(n) => Ok(Value::Number(n)),
-            None => Err(fail("a finite number", format!("{x}"))),
-        };
-    }
-    Err(fail(
-        "a JSON value (dict, list, str, int, float, bool or None)",
-        format!("a {}", type_name(obj)),
-    ))
 }
 
 impl ControlConfig {
@@ -166,31 +37,28 @@ impl ControlConfig {
         ControlConfig { inner }
     }
 
-    /// A `ControlConfig` or a dict, as the `config` argument of the constructors.
+    /// The `config` argument of the constructors (`tme.control` turns a dict into one).
     fn from_argument(obj: &Bound<'_, PyAny>) -> PyResult<core::ControlConfig> {
-        if let Ok(c) = obj.cast::<ControlConfig>() {
-            return Ok(c.get().inner);
+        match obj.cast::<ControlConfig>() {
+            Ok(c) => Ok(c.get().inner),
+            Err(_) => Err(PyTypeError::new_err(format!(
+                "`config`: expected a tme._core.ControlConfig, found a {}",
+                type_name(obj)
+            ))),
         }
-        if obj.is_instance_of::<PyDict>() {
-            return Ok(Self::from_dict(obj)?.inner);
-        }
-        Err(PyTypeError::new_err(format!(
-            "`config`: expected a tme.control.ControlConfig or a dict, found a {}",
-            type_name(obj)
-        )))
     }
 }
 
 #[pymethods]
 impl ControlConfig {
-    /// Parses and validates a JSON document.
+    /// Parse and validate a JSON document; raises `tme.ConfigError`.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<ControlConfig> {
         let inner = core::ControlConfig::from_json(text).map_err(TmeError::from)?;
         Ok(ControlConfig::from_core(inner))
     }
 
-    /// Reads and validates a JSON file.
+    /// Read and validate a JSON file; raises `OSError` or `tme.ConfigError`.
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<ControlConfig> {
         match core::ControlConfig::load(&path) {
@@ -205,25 +73,12 @@ impl ControlConfig {
         }
     }
 
-    /// Validates a dict of the same structure as the JSON document.
-    #[staticmethod]
-    fn from_dict(d: &Bound<'_, PyAny>) -> PyResult<ControlConfig> {
-        if !d.is_instance_of::<PyDict>() {
-            return Err(PyTypeError::new_err(format!(
-                "`d`: expected a dict, found a {}",
-                type_name(d)
-            )));
-        }
-        let value = json_value(d, "", 0)?;
-        Self::from_json(&value.to_string())
-    }
-
-    /// The configuration as a JSON document (every key written, defaults included).
+    /// The configuration as a JSON document, every key written.
     fn to_json(&self) -> String {
         self.inner.to_json()
     }
 
-    /// The configuration as a dict (every key written, defaults included).
+    /// The configuration as a dict, every key written (defaults included).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         static LOADS: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
         let loads = LOADS.import(py, "json", "loads")?;
@@ -250,7 +105,12 @@ impl ControlConfig {
     }
 }
 
-/// One command of a control step (see `tme.control`).
+/// The result of one control step.
+///
+/// When `valid` is false (a bad frame, a failed prediction, bad activations) the
+/// command is the safe one: zero arm velocity and hand rate, posture and hold state
+/// kept. Commands compare equal when every field is equal. There is no public
+/// constructor.
 #[pyclass(name = "Command", module = "tme._core", frozen, eq)]
 #[derive(PartialEq)]
 pub struct Command {
@@ -259,25 +119,29 @@ pub struct Command {
 
 #[pymethods]
 impl Command {
-    /// Arm velocity in [-max_velocity, max_velocity] (positive: forward).
+    /// Arm velocity in `[-max_velocity, max_velocity]` (positive: forward).
     #[getter]
     fn arm_velocity(&self) -> f64 {
         self.inner.arm_velocity
     }
 
-    /// Hand posture rate per second (positive: closing), after holding assistance.
+    /// Hand posture rate per second (positive: closing).
+    ///
+    /// In `[-max_rate, max_rate]`, after the holding assistance.
     #[getter]
     fn hand_rate(&self) -> f64 {
         self.inner.hand_rate
     }
 
-    /// Hand posture after this step.
+    /// Hand posture after this step, in `[posture_min, posture_max]`.
     #[getter]
     fn hand_posture(&self) -> f64 {
         self.inner.hand_posture
     }
 
-    /// Holding-assistance state after this step: "free", "holding" or "releasing".
+    /// Holding-assistance state after this step.
+    ///
+    /// `"free"`, `"holding"` or `"releasing"`.
     #[getter]
     fn hold(&self) -> &'static str {
         self.inner.hold.as_str()
@@ -302,7 +166,7 @@ impl Command {
     }
 }
 
-/// A per-channel first-order Butterworth low-pass filter (see `tme.control`).
+/// The Rust filter inside `tme.control.LowPassFilter` (which documents it).
 #[pyclass(name = "LowPassFilter", module = "tme._core", frozen)]
 pub struct LowPassFilter {
     inner: Mutex<core::LowPass>,
@@ -318,7 +182,7 @@ impl LowPassFilter {
         })
     }
 
-    /// Filters one frame of n_channels values (any shape); returns the same shape.
+    /// Filter one frame of n_channels values (any shape) into its own shape.
     fn step<'py>(
         &self,
         py: Python<'py>,
@@ -342,7 +206,7 @@ impl LowPassFilter {
         arrays::into_array(py, y, &shape)
     }
 
-    /// Forgets the state: the next frame sets it to its own steady state.
+    /// Forget the state: the next frame sets it to its own steady state.
     fn reset(&self) {
         lock(&self.inner).reset();
     }
@@ -365,7 +229,7 @@ impl LowPassFilter {
         lock(&self.inner).rate_hz()
     }
 
-    /// Numerator [b0, b1], as scipy.signal.butter returns it.
+    /// Numerator `[b0, b1]`, as `scipy.signal.butter` returns it.
     #[getter]
     fn b<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         // Copied under the lock, the guard dropped before NumPy is called.
@@ -373,7 +237,7 @@ impl LowPassFilter {
         PyArray1::from_slice(py, &b)
     }
 
-    /// Denominator [1, a1], as scipy.signal.butter returns it.
+    /// Denominator `[1, a1]`, as `scipy.signal.butter` returns it.
     #[getter]
     fn a<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         let a = lock(&self.inner).a();
@@ -391,8 +255,10 @@ impl LowPassFilter {
     }
 }
 
-/// Maps activations to commands (see `tme.control`).
-#[pyclass(name = "CommandMapper", module = "tme._core", frozen)]
+/// The Rust mapper behind `tme.control.CommandMapper` (which documents it).
+///
+/// Built from a `ControlConfig`; the subclass in `tme.control` also takes a dict.
+#[pyclass(name = "CommandMapper", module = "tme._core", frozen, subclass)]
 pub struct CommandMapper {
     inner: Mutex<core::CommandMapper>,
 }
@@ -408,7 +274,13 @@ impl CommandMapper {
         })
     }
 
-    /// The command for one vector of activations and the contact flag.
+    /// The command for one vector of activations.
+    ///
+    /// `activations` is an array-like of real numbers, at least `required_activations`
+    /// of them (extra ones are ignored), e.g. `Predictor.predict_one(x)`; `contact`
+    /// says whether the fingertips report contact. Too few or non-finite activations
+    /// give `valid=False` (the safe command): this never raises for a bad value, only
+    /// a `TypeError` for an argument that is not an array-like of real numbers.
     #[pyo3(signature = (activations, contact=false))]
     fn step(&self, activations: &Bound<'_, PyAny>, contact: bool) -> PyResult<Command> {
         let array = arrays::loop_values(activations, "activations")?;
@@ -416,12 +288,12 @@ impl CommandMapper {
         Ok(Command { inner })
     }
 
-    /// Back to the initial posture and the "free" state.
+    /// Back to the initial posture and the `"free"` state.
     fn reset(&self) {
         lock(&self.inner).reset();
     }
 
-    /// Holding-assistance state: "free", "holding" or "releasing".
+    /// Holding-assistance state: `"free"`, `"holding"` or `"releasing"`.
     #[getter]
     fn state(&self) -> &'static str {
         lock(&self.inner).state().as_str()
@@ -433,15 +305,18 @@ impl CommandMapper {
         lock(&self.inner).hand_posture()
     }
 
-    /// How many activations step needs (largest configured output + 1).
+    /// How many activations `step` needs (largest configured output + 1).
     #[getter]
     fn required_activations(&self) -> usize {
         lock(&self.inner).required_activations()
     }
 }
 
-/// Filter, predictor and mapper in one step (see `tme.control`).
-#[pyclass(name = "Controller", module = "tme._core", frozen)]
+/// The Rust controller behind `tme.control.Controller` (which documents it).
+///
+/// Built from a model and a `ControlConfig`; the subclass in `tme.control` also takes
+/// a dict.
+#[pyclass(name = "Controller", module = "tme._core", frozen, subclass)]
 pub struct Controller {
     model: Arc<Model>,
     inner: Mutex<core::Controller>,
@@ -494,7 +369,15 @@ impl Controller {
         })
     }
 
-    /// One control step: filter, predict, map. A bad frame gives valid=False.
+    /// One control step: filter, predict, map.
+    ///
+    /// `frame` is an array-like of real numbers, any shape with `n_inputs` values (one
+    /// sample, flattened in C order): a float64 C-contiguous ndarray is read in place,
+    /// anything else converted once. `contact` says whether the fingertips report
+    /// contact. A frame of the wrong size or with NaN/Inf (the filter state then stays
+    /// as it was), or a failed prediction, gives `valid=False` (the safe command,
+    /// counted in `stats`): this never raises for a bad value, only a `TypeError` for
+    /// a frame that is not an array-like of real numbers.
     #[pyo3(signature = (frame, contact=false))]
     fn step(&self, frame: &Bound<'_, PyAny>, contact: bool) -> PyResult<Command> {
         let array = arrays::loop_values(frame, "frame")?;
@@ -502,12 +385,15 @@ impl Controller {
         Ok(Command { inner })
     }
 
-    /// Forgets the filter state, resets the mapper and the statistics.
+    /// Forget the filter state; reset the mapper, activations and stats.
     fn reset(&self) {
         lock(&self.inner).reset();
     }
 
     /// A copy of the activations of the last successful step.
+    ///
+    /// Zeros before the first; a step that fails, including one whose activations the
+    /// mapper refuses, leaves them unchanged.
     #[getter]
     fn activations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         // Copied under the lock, the guard dropped before NumPy is called.
@@ -515,7 +401,10 @@ impl Controller {
         PyArray1::from_vec(py, activations)
     }
 
-    /// steps, invalid_inputs, failed_predictions since construction or reset.
+    /// Counts of steps, invalid inputs and failed predictions.
+    ///
+    /// `steps`, `invalid_inputs` and `failed_predictions`, since construction or the
+    /// last `reset`.
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = lock(&self.inner).stats();
@@ -532,7 +421,7 @@ impl Controller {
         ControlConfig::from_core(*lock(&self.inner).config())
     }
 
-    /// Holding-assistance state: "free", "holding" or "releasing".
+    /// Holding-assistance state: `"free"`, `"holding"` or `"releasing"`.
     #[getter]
     fn state(&self) -> &'static str {
         lock(&self.inner).mapper().state().as_str()

@@ -83,12 +83,6 @@ pub(crate) fn input_error(py: Python<'_>, message: String) -> PyErr {
     Class::Input.err(py, message)
 }
 
-/// `tme.ConfigError(message)`: for a control configuration the binding itself rejects
-/// (a dict value that has no JSON form).
-pub(crate) fn config_error(py: Python<'_>, message: String) -> PyErr {
-    Class::Config.err(py, message)
-}
-
 /// What the binding knows about the call that failed, to word the core's errors in the
 /// caller's terms (the Python method and argument names, the array's own shape).
 pub(crate) struct Context<'a> {

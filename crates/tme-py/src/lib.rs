@@ -7,7 +7,10 @@
 //! - `model_file`: the one reader of model files, handing their content to `tme.io`;
 //! - `predictor`: the `Predictor` class;
 //! - `control`: the control-loop classes (`ControlConfig`, `LowPassFilter`,
-//!   `CommandMapper`, `Controller`, `Command`), exposed as `tme.control`.
+//!   `CommandMapper`, `Controller`, `Command`), which `tme.control` builds on.
+//!
+//! The `///` comments of the Python-facing items are their docstrings (`__doc__`);
+//! `python/tme/_core.pyi` repeats only their first lines.
 
 #![deny(unsafe_op_in_unsafe_fn)]
 
@@ -21,11 +24,20 @@ mod model_file;
 mod predictor;
 
 /// Version of the compiled core (equals the Python package version).
+///
+/// Examples
+/// --------
+///
+///     >>> from tme import _core
+///     >>> _core.version() == _core.__version__
+///     True
 #[pyfunction]
 fn version() -> &'static str {
     tme_core::version()
 }
 
+/// The compiled core of tme (Rust): the model-file reader, the predictor and the control
+/// loop.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(version, m)?)?;

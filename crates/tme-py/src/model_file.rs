@@ -69,7 +69,12 @@ fn to_dict<'py>(py: Python<'py>, file: &ModelFile) -> PyResult<Bound<'py, PyDict
     Ok(out)
 }
 
-/// Reads and validates a model file from its bytes (format v1), without folding it.
+/// Read and validate a model file (format v1) from its bytes, without folding.
+///
+/// The one reader of model files, used by `tme.read_model`: returns a dict of `kind`,
+/// `input_shape`, `n_experts`, `n_outputs`, `metadata` (str to str) and `tensors`
+/// (name to float64 array, in the file's shapes). Raises `tme.ModelFormatError` (with
+/// `kind` and `subject`) for a malformed file.
 #[pyfunction]
 pub(crate) fn read_model_bytes<'py>(
     py: Python<'py>,
@@ -80,8 +85,11 @@ pub(crate) fn read_model_bytes<'py>(
     to_dict(py, &file.map_err(TmeError::from)?)
 }
 
-/// Reads and validates a model file from disk (format v1), without folding it. A path
-/// that is not a regular file, or a file over the size cap, is refused before reading.
+/// Read and validate a model file (format v1) from disk, without folding.
+///
+/// Returns what `read_model_bytes` returns. Raises `tme.PathError` for a path that is
+/// not a regular file (refused before reading), `tme.ModelFileNotFoundError` for a
+/// missing one, `tme.ModelFormatError` for a malformed or oversized one.
 #[pyfunction]
 pub(crate) fn read_model_path(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyDict>> {
     let file = release_gil_if_long(py, usize::MAX, || ModelFile::load(&path));
@@ -106,9 +114,10 @@ pub(crate) fn limits(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(out)
 }
 
-/// Checks a model's sizes against the caps, with the reader's own code: raises
-/// `tme.ModelFormatError` (a ValueError) naming the cap a file of this model would
-/// break. `gate_rank` is None for trr; `expert_ranks` is empty for tlr.
+/// Check a model's sizes against the caps with the reader's own code.
+///
+/// Raises `tme.ModelFormatError` (a `ValueError`) naming the cap a file of this model
+/// would break. `gate_rank` is None for trr; `expert_ranks` is empty for tlr.
 #[pyfunction]
 #[pyo3(signature = (kind, input_shape, n_experts, n_outputs, gate_rank, expert_ranks))]
 pub(crate) fn check_model_size(

@@ -2,44 +2,14 @@
 //! files of each kind (tme, trr, tlr), each checked to load with `Model::from_bytes`.
 //!
 //! `cargo run --example make_corpus [DIR]` (from crates/tme-core/fuzz; DIR defaults to
-//! corpus/from_bytes). Deterministic: the same bytes every run (the serializer takes the
-//! metadata as a `HashMap`, so the header is rewritten with its keys sorted).
+//! corpus/from_bytes). Deterministic: the same bytes every run (tme-testkit writes the
+//! header with its keys sorted).
 
-use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use safetensors::{serialize, tensor::TensorView, Dtype};
 use tme_core::{Model, ModelKind};
-
-/// xorshift64: values uniform in [-1, 1).
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
-
-    fn vec(&mut self, n: usize) -> Vec<f64> {
-        (0..n).map(|_| self.uniform()).collect()
-    }
-
-    /// Symmetric positive definite: A A^T / n + 0.25 I.
-    fn spd(&mut self, n: usize) -> Vec<f64> {
-        let a = self.vec(n * n);
-        let mut s = vec![0.0; n * n];
-        for i in 0..n {
-            for j in 0..n {
-                let dot: f64 = (0..n).map(|t| a[i * n + t] * a[j * n + t]).sum();
-                s[i * n + j] = dot / n as f64 + if i == j { 0.25 } else { 0.0 };
-            }
-        }
-        s
-    }
-}
+use tme_testkit::{random_model, Rng, Spec};
 
 struct Seed {
     name: &'static str,
@@ -132,100 +102,32 @@ const SEEDS: &[Seed] = &[
     },
 ];
 
-fn file_bytes(seed: &Seed, rng: &mut Rng) -> Result<Vec<u8>, String> {
-    let shape = seed.shape;
-    let p: usize = shape.iter().product();
-    let mut tensors: Vec<(String, Vec<usize>, Vec<f64>)> = Vec::new();
-    if seed.mean {
-        tensors.push(("input.mean".into(), shape.to_vec(), rng.vec(p)));
+/// The bytes of one seed file: a random model drawn from `rng` (uniform factors in
+/// [-1, 1), covariances A A^T / n + 0.25 I), with `producer` and `params` only when the
+/// seed asks for extra metadata.
+fn file_bytes(seed: &Seed, rng: &mut Rng) -> Vec<u8> {
+    let spec = Spec {
+        kind: seed.kind.as_str(),
+        input_shape: seed.shape.to_vec(),
+        n_experts: seed.k,
+        n_outputs: seed.d_out,
+        gate_rank: seed.gate_rank,
+        expert_ranks: seed.expert_ranks.to_vec(),
+        mean: seed.mean,
+        trr_covariance: seed.covariance,
+        covariance_shift: 0.25,
+        seed: 0, // unused: the draws come from `rng`
+    };
+    let mut file = random_model(&spec, rng);
+    if seed.kind == ModelKind::Tlr {
+        file.remove_meta("classes");
     }
-    if seed.kind != ModelKind::Trr {
-        let (k, r) = (seed.k, seed.gate_rank);
-        tensors.push(("gate.bias".into(), vec![k], rng.vec(k)));
-        for (d, &dim) in shape.iter().enumerate() {
-            tensors.push((
-                format!("gate.factor.{d}"),
-                vec![k, r, dim],
-                rng.vec(k * r * dim),
-            ));
-        }
-    }
-    for (e, &r) in seed.expert_ranks.iter().enumerate() {
-        let n = seed.d_out;
-        tensors.push((format!("expert.{e}.bias"), vec![n], rng.vec(n)));
-        for (d, &dim) in shape.iter().enumerate() {
-            tensors.push((
-                format!("expert.{e}.factor.{d}"),
-                vec![n, r, dim],
-                rng.vec(n * r * dim),
-            ));
-        }
-        if seed.covariance {
-            tensors.push((format!("expert.{e}.covariance"), vec![n, n], rng.spd(n)));
-        }
-    }
-
-    let encoded: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
-        .into_iter()
-        .map(|(name, shape, v)| {
-            (
-                name,
-                shape,
-                v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            )
-        })
-        .collect();
-    let views = encoded
-        .iter()
-        .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F64, shape.clone(), bytes).map(|v| (name.as_str(), v))
-        })
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| format!("{}: {e}", seed.name))?;
-    let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
-    let mut metadata: HashMap<String, String> = [
-        ("format", "tme".to_string()),
-        ("format_version", "1".to_string()),
-        ("model", seed.kind.as_str().to_string()),
-        ("input_shape", format!("[{}]", dims.join(", "))),
-        ("n_experts", seed.k.to_string()),
-        ("n_outputs", seed.d_out.to_string()),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
     if seed.extra_metadata {
-        metadata.insert("producer".into(), "tme-core fuzz make_corpus".into());
-        metadata.insert("params".into(), "{\"lambda\": 0.1}".into());
+        file.set_meta("producer", "tme-core fuzz make_corpus");
+    } else {
+        file.remove_meta("producer").remove_meta("params");
     }
-    let file = serialize(views, Some(metadata)).map_err(|e| format!("{}: {e}", seed.name))?;
-    sorted_header(&file).map_err(|e| format!("{}: {e}", seed.name))
-}
-
-/// The same file with its JSON header re-written with sorted keys (the metadata's
-/// order is otherwise that of a `HashMap`, different on every run), padded with spaces
-/// to a multiple of 8 bytes as the safetensors serializer does. The data is unchanged.
-fn sorted_header(file: &[u8]) -> Result<Vec<u8>, String> {
-    let (prefix, rest) = file.split_first_chunk::<8>().ok_or("no header length")?;
-    let n = usize::try_from(u64::from_le_bytes(*prefix)).map_err(|e| e.to_string())?;
-    let (header, data) = (rest.get(..n).ok_or("short header")?, &rest[n..]);
-    let mut entries: BTreeMap<String, serde_json::Value> =
-        serde_json::from_slice(header).map_err(|e| e.to_string())?;
-    if let Some(meta) = entries.remove("__metadata__") {
-        let meta: BTreeMap<String, String> =
-            serde_json::from_value(meta).map_err(|e| e.to_string())?;
-        let meta = serde_json::to_value(meta).map_err(|e| e.to_string())?;
-        entries.insert("__metadata__".into(), meta);
-    }
-    let mut text = serde_json::to_string(&entries).map_err(|e| e.to_string())?;
-    while text.len() % 8 != 0 {
-        text.push(' ');
-    }
-    let mut out = Vec::with_capacity(8 + text.len() + data.len());
-    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
-    out.extend_from_slice(text.as_bytes());
-    out.extend_from_slice(data);
-    Ok(out)
+    file.to_bytes()
 }
 
 fn run() -> Result<(), String> {
@@ -234,9 +136,9 @@ fn run() -> Result<(), String> {
         None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("corpus/from_bytes"),
     };
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let mut rng = Rng(0x2545_f491_4f6c_dd1d);
+    let mut rng = Rng::from_state(0x2545_f491_4f6c_dd1d);
     for seed in SEEDS {
-        let bytes = file_bytes(seed, &mut rng)?;
+        let bytes = file_bytes(seed, &mut rng);
         let model =
             Model::from_bytes(&bytes).map_err(|e| format!("{} does not load: {e}", seed.name))?;
         if model.kind() != seed.kind || model.input_shape() != seed.shape {

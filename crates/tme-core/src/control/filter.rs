@@ -2,7 +2,7 @@
 //! filter as `scipy.signal.butter(1, cutoff_hz, fs=rate_hz)` run like `lfilter`.
 
 use crate::error::Error;
-use crate::format::limits;
+use crate::limits;
 
 use super::config::{check_cutoff, check_rate};
 use super::first_non_finite;

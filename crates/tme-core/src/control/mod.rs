@@ -8,17 +8,11 @@
 //!
 //! ```
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! # use safetensors::{serialize, tensor::TensorView, Dtype};
-//! # let le = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-//! # let (bias, f0) = (le(&[0.0; 4]), le(&[1.,0.,0.,0., 0.,1.,0.,0., 0.,0.,1.,0., 0.,0.,0.,1.]));
-//! # let tensors = vec![
-//! #     ("expert.0.bias", TensorView::new(Dtype::F64, vec![4], &bias)?),
-//! #     ("expert.0.factor.0", TensorView::new(Dtype::F64, vec![4, 1, 4], &f0)?),
-//! # ];
-//! # let meta = [("format", "tme"), ("format_version", "1"), ("model", "trr"),
-//! #     ("input_shape", "[4]"), ("n_experts", "1"), ("n_outputs", "4")]
-//! #     .map(|(k, v)| (k.to_string(), v.to_string())).into_iter().collect();
-//! # let model_bytes = serialize(tensors, Some(meta))?;
+//! # let identity = [1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.];
+//! # let mut file = tme_testkit::FileSpec::new("trr", &[4], 1, 4);
+//! # file.push_f64("expert.0.bias", &[4], &[0.0; 4])
+//! #     .push_f64("expert.0.factor.0", &[4, 1, 4], &identity);
+//! # let model_bytes = file.to_bytes();
 //! use tme_core::control::{ControlConfig, Controller, HoldState};
 //! use tme_core::Model;
 //!
@@ -82,6 +76,7 @@
 
 mod config;
 mod controller;
+mod document;
 mod filter;
 mod mapper;
 

@@ -7,9 +7,10 @@ use std::collections::HashMap;
 
 use serde_json::Value;
 
-use super::{invalid_meta, parse_count, quote, Header};
-use crate::error::{Error, FormatErrorKind as K};
-use crate::model::ModelKind;
+use super::header::{parse_count, DeclaredModel};
+use super::messages::{invalid_meta, quote};
+use crate::error::{Error, FormatErrorKind as Kind};
+use crate::parts::ModelKind;
 
 fn json(m: &HashMap<String, String>, key: &str, expected: &str) -> Result<Option<Value>, Error> {
     match m.get(key) {
@@ -22,14 +23,14 @@ fn json(m: &HashMap<String, String>, key: &str, expected: &str) -> Result<Option
 
 fn only_for(key: &str, kinds: &str, kind: ModelKind) -> Error {
     Error::format(
-        K::InvalidMetadata,
+        Kind::InvalidMetadata,
         Some(key.to_string()),
         format!("metadata `{key}`: expected only in {kinds} models, found in a {kind} model"),
     )
 }
 
 /// Checks every informational key that is present.
-pub(crate) fn check(m: &HashMap<String, String>, h: &Header) -> Result<(), Error> {
+pub(super) fn check(m: &HashMap<String, String>, model: &DeclaredModel) -> Result<(), Error> {
     if let Some(raw) = m.get("n_iter") {
         if !matches!(parse_count(raw), Ok(Some(_))) {
             return Err(invalid_meta(
@@ -49,23 +50,23 @@ pub(crate) fn check(m: &HashMap<String, String>, h: &Header) -> Result<(), Error
         check_fit_info(&v, &m["fit_info"])?;
     }
     if let Some(raw) = m.get("target_ndim") {
-        if h.kind == ModelKind::Tlr {
-            return Err(only_for("target_ndim", "trr and tme", h.kind));
+        if model.kind == ModelKind::Tlr {
+            return Err(only_for("target_ndim", "trr and tme", model.kind));
         }
-        let ok = raw == "2" || (raw == "1" && h.n_outputs == 1);
+        let ok = raw == "2" || (raw == "1" && model.n_outputs == 1);
         if !ok {
             let expected = format!(
                 "\"2\", or \"1\" for a model with one output (this one has {})",
-                h.n_outputs
+                model.n_outputs
             );
             return Err(invalid_meta("target_ndim", &expected, raw));
         }
     }
     if m.contains_key("classes") {
-        if h.kind != ModelKind::Tlr {
-            return Err(only_for("classes", "tlr", h.kind));
+        if model.kind != ModelKind::Tlr {
+            return Err(only_for("classes", "tlr", model.kind));
         }
-        check_classes(&m["classes"], h.n_experts)?;
+        check_classes(&m["classes"], model.n_experts)?;
     }
     Ok(())
 }
@@ -102,7 +103,7 @@ fn check_classes(raw: &str, n_classes: usize) -> Result<(), Error> {
     let list = value.as_array().ok_or_else(bad)?;
     if list.len() != n_classes {
         return Err(Error::format(
-            K::InvalidMetadata,
+            Kind::InvalidMetadata,
             Some("classes".to_string()),
             format!(
                 "metadata `classes`: expected {n_classes} labels (metadata `n_experts`), \
@@ -128,7 +129,7 @@ fn check_classes(raw: &str, n_classes: usize) -> Result<(), Error> {
             };
             if same {
                 return Err(Error::format(
-                    K::InvalidMetadata,
+                    Kind::InvalidMetadata,
                     Some("classes".to_string()),
                     format!(
                         "metadata `classes`: expected distinct labels, found {a} twice in {}",

@@ -5,8 +5,8 @@
 //! (N. J. Higham, Accuracy and Stability of Numerical Algorithms, 2nd ed., eq. 3.5),
 //! carried through the softmax and the mixture to first order.
 
-use crate::common::{f64_tensor, model_file, Spec};
 use tme_core::{naive, Model, ModelKind};
+use tme_testkit::{f64_tensor, model_file, Spec};
 
 /// Unit roundoff of f64 and of f32.
 pub const U64: f64 = f64::EPSILON / 2.0;

@@ -1,0 +1,122 @@
+//! The values of a whole file, checked against the declared model in the order that
+//! keeps a hostile file cheap to refuse.
+
+use super::header::DeclaredModel;
+use super::messages::{missing, shape_error};
+use super::names::Tensors;
+use super::size::check_load_work;
+use super::values::{check_covariance_shape, decode, read_covariance, read_factors, read_vector};
+use crate::error::{Error, FormatErrorKind as Kind};
+use crate::parts::{Expert, Gate, ModelKind};
+
+/// The validated values of a file, in the file's layout.
+pub(super) struct Values {
+    pub(super) input_mean: Option<Vec<f64>>,
+    /// The gate (tme) or classifier (tlr); `None` for trr.
+    pub(super) gate: Option<Gate>,
+    /// K for tme, 1 for trr, none for tlr.
+    pub(super) experts: Vec<Expert>,
+}
+
+/// Checks every tensor against the declared model and decodes it: all shapes and ranks
+/// first (cheap), then the load-work cap, then the covariances (the expensive checks).
+pub(super) fn build(model: &DeclaredModel, tensors: Tensors<'_>) -> Result<Values, Error> {
+    let kind_name = model.kind.as_str();
+    let why = format!("{kind_name} model");
+    let input_mean = match &tensors.input_mean {
+        None => None,
+        Some(view) => {
+            if view.shape() != model.input_shape.as_slice() {
+                return Err(shape_error(
+                    Kind::Shape,
+                    "input.mean",
+                    format!("{:?} (input_shape)", model.input_shape),
+                    view.shape(),
+                ));
+            }
+            Some(decode("input.mean", view)?)
+        }
+    };
+
+    // Check every shape and rank (cheap) before the load-work cap, and that before
+    // the expensive covariance factorizations.
+    let mut n_covariances = 0usize;
+    let gate = if model.kind == ModelKind::Trr {
+        None
+    } else {
+        let note = format!("n_experts = {}", model.n_experts);
+        let bias = read_vector(
+            "gate.bias",
+            tensors.gate_bias.as_ref(),
+            model.n_experts,
+            Kind::ExpertCount,
+            &note,
+            &why,
+        )?;
+        let factors = read_factors(
+            "gate",
+            &tensors.gate_factors,
+            &model.input_shape,
+            model.n_experts,
+            Kind::ExpertCount,
+            &note,
+            &why,
+        )?;
+        Some(Gate::new(bias, factors))
+    };
+
+    let mut checked_experts = Vec::with_capacity(tensors.experts.len());
+    for (k, expert) in tensors.experts.iter().enumerate() {
+        let note = format!("n_outputs = {}", model.n_outputs);
+        let bias = read_vector(
+            &format!("expert.{k}.bias"),
+            expert.bias.as_ref(),
+            model.n_outputs,
+            Kind::Shape,
+            &note,
+            &why,
+        )?;
+        let factors = read_factors(
+            &format!("expert.{k}"),
+            &expert.factors,
+            &model.input_shape,
+            model.n_outputs,
+            Kind::Shape,
+            &note,
+            &why,
+        )?;
+        let name = format!("expert.{k}.covariance");
+        match (&expert.covariance, model.kind) {
+            (None, ModelKind::Tme) => return Err(missing(&name, &why)),
+            (Some(view), _) => {
+                check_covariance_shape(&name, view, model.n_outputs)?;
+                n_covariances += 1;
+            }
+            (None, _) => {}
+        }
+        checked_experts.push((bias, factors));
+    }
+    let expert_ranks: Vec<usize> = checked_experts.iter().map(|(_, f)| f.rank()).collect();
+    check_load_work(
+        model,
+        gate.as_ref().map(Gate::rank),
+        &expert_ranks,
+        n_covariances,
+    )?;
+
+    let mut experts = Vec::with_capacity(checked_experts.len());
+    for (k, (bias, factors)) in checked_experts.into_iter().enumerate() {
+        let name = format!("expert.{k}.covariance");
+        let covariance = match &tensors.experts[k].covariance {
+            Some(view) => Some(read_covariance(&name, view, model.n_outputs)?),
+            None => None,
+        };
+        experts.push(Expert::new(bias, factors, covariance));
+    }
+
+    Ok(Values {
+        input_mean,
+        gate,
+        experts,
+    })
+}

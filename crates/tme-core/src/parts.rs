@@ -1,0 +1,205 @@
+//! The parts of a model as a file holds them: its kind, the gate, the experts and their
+//! CP factors. A leaf module: the reader builds these, the model folds them, errors name
+//! the kind.
+
+use std::fmt;
+
+/// The three kinds of model a file can hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ModelKind {
+    /// Tensor-variate mixture of experts: a gate over K tensor ridge regression experts.
+    Tme,
+    /// Tensor ridge regression: one expert, no gate (the K = 1 case of tme).
+    Trr,
+    /// Tensor logistic regression: the gate alone, a K-class classifier.
+    Tlr,
+}
+
+impl ModelKind {
+    /// The name used in the file's `model` metadata (`"tme"`, `"trr"`, `"tlr"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModelKind::Tme => "tme",
+            ModelKind::Trr => "trr",
+            ModelKind::Tlr => "tlr",
+        }
+    }
+
+    /// The number of columns C of the folded weight matrix: gate columns first (K),
+    /// then the experts' (K * D_out). The caps keep this far from overflowing (K,
+    /// D_out <= 256).
+    pub(crate) fn folded_columns(self, n_experts: usize, n_outputs: usize) -> usize {
+        match self {
+            ModelKind::Tme => n_experts + n_experts * n_outputs,
+            ModelKind::Trr => n_outputs,
+            ModelKind::Tlr => n_experts,
+        }
+    }
+}
+
+impl fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A group of CP tensors sharing one rank: the K gate tensors, or the D_out weight
+/// tensors of one expert. Tensor `t` is sum_r a_r^(0) o a_r^(1) o ... o a_r^(D-1), with
+/// a_r^(d) = `vector(d, t, r)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CpFactors {
+    n_tensors: usize,
+    rank: usize,
+    input_shape: Vec<usize>,
+    /// factors[d] has shape (n_tensors, rank, input_shape[d]), C order.
+    factors: Vec<Vec<f64>>,
+}
+
+impl CpFactors {
+    pub(crate) fn new(
+        n_tensors: usize,
+        rank: usize,
+        input_shape: Vec<usize>,
+        factors: Vec<Vec<f64>>,
+    ) -> CpFactors {
+        CpFactors {
+            n_tensors,
+            rank,
+            input_shape,
+            factors,
+        }
+    }
+
+    /// Number of tensors in the group (K for the gate, D_out for an expert).
+    pub fn n_tensors(&self) -> usize {
+        self.n_tensors
+    }
+
+    /// The CP rank R shared by every tensor and mode of the group.
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// Number of modes D.
+    pub fn n_modes(&self) -> usize {
+        self.input_shape.len()
+    }
+
+    /// The input shape (I_0, ..., I_{D-1}).
+    pub fn input_shape(&self) -> &[usize] {
+        &self.input_shape
+    }
+
+    /// Factor tensor `d` as stored in the file: shape (n_tensors, rank, I_d), C order.
+    /// `None` if `d >= n_modes()`.
+    pub fn factor(&self, d: usize) -> Option<&[f64]> {
+        self.factors.get(d).map(Vec::as_slice)
+    }
+
+    /// The mode-`d` vector of rank-one term `r` of tensor `t` (length I_d), or `None`
+    /// if an index is out of range.
+    pub fn vector(&self, d: usize, t: usize, r: usize) -> Option<&[f64]> {
+        if t >= self.n_tensors || r >= self.rank {
+            return None;
+        }
+        let dim = *self.input_shape.get(d)?;
+        let start = (t * self.rank + r) * dim;
+        self.factors.get(d)?.get(start..start + dim)
+    }
+}
+
+/// The gate (tme) or the classifier (tlr): logits `a_k = bias_k + <V_k, x - m>`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gate {
+    bias: Vec<f64>,
+    factors: CpFactors,
+}
+
+impl Gate {
+    pub(crate) fn new(bias: Vec<f64>, factors: CpFactors) -> Gate {
+        Gate { bias, factors }
+    }
+
+    /// The K biases.
+    pub fn bias(&self) -> &[f64] {
+        &self.bias
+    }
+
+    /// The K CP tensors V_k.
+    pub fn factors(&self) -> &CpFactors {
+        &self.factors
+    }
+
+    /// The gate rank R_g.
+    pub fn rank(&self) -> usize {
+        self.factors.rank()
+    }
+}
+
+/// One expert: means `mu_j = bias_j + <W_j, x - m>` and an optional noise covariance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expert {
+    bias: Vec<f64>,
+    factors: CpFactors,
+    covariance: Option<Vec<f64>>,
+}
+
+impl Expert {
+    pub(crate) fn new(bias: Vec<f64>, factors: CpFactors, covariance: Option<Vec<f64>>) -> Expert {
+        Expert {
+            bias,
+            factors,
+            covariance,
+        }
+    }
+
+    /// The D_out biases.
+    pub fn bias(&self) -> &[f64] {
+        &self.bias
+    }
+
+    /// The D_out CP tensors W_j.
+    pub fn factors(&self) -> &CpFactors {
+        &self.factors
+    }
+
+    /// The expert's rank R_k.
+    pub fn rank(&self) -> usize {
+        self.factors.rank()
+    }
+
+    /// The noise covariance Sigma_k (D_out x D_out, row-major), exactly symmetric and
+    /// positive definite; required for tme, optional for trr.
+    pub fn covariance(&self) -> Option<&[f64]> {
+        self.covariance.as_deref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vector_indexing_checks_bounds() {
+        let cp = CpFactors::new(2, 1, vec![3], vec![vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]);
+        assert_eq!(cp.vector(0, 1, 0), Some(&[4.0, 5.0, 6.0][..]));
+        assert_eq!(cp.vector(0, 2, 0), None);
+        assert_eq!(cp.vector(0, 0, 1), None);
+        assert_eq!(cp.vector(1, 0, 0), None);
+        assert_eq!(cp.factor(0).map(<[f64]>::len), Some(6));
+    }
+
+    #[test]
+    fn kind_names_round_trip() {
+        for k in [ModelKind::Tme, ModelKind::Trr, ModelKind::Tlr] {
+            assert_eq!(k.to_string(), k.as_str());
+        }
+    }
+
+    #[test]
+    fn folded_columns_put_the_gate_first() {
+        assert_eq!(ModelKind::Tme.folded_columns(6, 6), 42);
+        assert_eq!(ModelKind::Trr.folded_columns(1, 4), 4);
+        assert_eq!(ModelKind::Tlr.folded_columns(3, 0), 3);
+    }
+}
