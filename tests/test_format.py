@@ -216,11 +216,16 @@ def raw_file(header: bytes, body: bytes = b"") -> bytes:
     return struct.pack("<Q", len(header)) + header + body
 
 
-def assert_format_error(data: bytes, pattern: str) -> tme.ModelFormatError:
+def assert_format_error(
+    data: bytes, pattern: str, expect: tuple[str, str | None] | None = None
+) -> tme.ModelFormatError:
+    """The error reading `data` gives; `expect`, when given, is its (kind, subject)."""
     with pytest.raises(tme.ModelFormatError, match=pattern) as info:
         read_model(data)
     assert isinstance(info.value, ValueError)
     assert isinstance(info.value, tme.TmeError)
+    if expect is not None:
+        assert (info.value.kind, info.value.subject) == expect
     return info.value
 
 
@@ -576,92 +581,92 @@ def test_valid_base_file_is_accepted():
 
 def test_truncated_data_section():
     data = valid_tme_bytes()
-    err = assert_format_error(
+    assert_format_error(
         data[:-16],
         rf"^invalid model file: file is truncated: the header declares {len(data)} "
         rf"bytes in all, found {len(data) - 16}$",
+        expect=("truncated", None),
     )
-    assert (err.kind, err.subject) == ("truncated", None)
 
 
 def test_truncated_inside_header():
     data = valid_tme_bytes()
     (n,) = struct.unpack("<Q", data[:8])
-    err = assert_format_error(
+    assert_format_error(
         data[:40],
         rf"^invalid model file: header length: the file declares a {n}-byte header, "
         r"but only 32 bytes follow the length prefix$",
+        expect=("header_length", None),
     )
-    assert (err.kind, err.subject) == ("header_length", None)
 
 
 @pytest.mark.parametrize("n", [0, 1, 7])
 def test_fewer_than_eight_bytes(n):
-    err = assert_format_error(
+    assert_format_error(
         b"\x01" * n,
         r"^invalid model file: file is truncated: expected at least 8 bytes "
         rf"\(the header length\), found {n}$",
+        expect=("truncated", None),
     )
-    assert (err.kind, err.subject) == ("truncated", None)
 
 
 def test_header_length_larger_than_file():
     header = b'{"__metadata__": {}}'
     data = struct.pack("<Q", len(header) + 100) + header
-    err = assert_format_error(
+    assert_format_error(
         data,
         rf"^invalid model file: header length: the file declares a "
         rf"{len(header) + 100}-byte header, but only {len(header)} bytes follow",
+        expect=("header_length", None),
     )
-    assert (err.kind, err.subject) == ("header_length", None)
 
 
 def test_header_length_beyond_cap():
     data = struct.pack("<Q", 2**63) + b"{}"
     cap = tme.io.limits()["max_header_bytes"]
-    err = assert_format_error(
+    assert_format_error(
         data,
         rf"^invalid model file: header length: expected at most {cap} bytes, "
         rf"found {2**63}$",
+        expect=("header_too_large", None),
     )
-    assert (err.kind, err.subject) == ("header_too_large", None)
 
 
 def test_header_not_json():
-    err = assert_format_error(
+    assert_format_error(
         raw_file(b"this is not json"),
         r"^invalid model file: header: expected a safetensors JSON header, found ",
+        expect=("invalid_header", None),
     )
-    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_header_not_utf8():
-    err = assert_format_error(
+    assert_format_error(
         raw_file(b"\xff\xfe{\x00}"),
         r"^invalid model file: header: expected UTF-8 JSON, found invalid UTF-8",
+        expect=("invalid_header", None),
     )
-    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_header_json_but_not_object():
-    err = assert_format_error(
+    assert_format_error(
         raw_file(b"[1, 2, 3]"),
         r"^invalid model file: header: expected a safetensors JSON header, "
         r"found invalid type: sequence",
+        expect=("invalid_header", None),
     )
-    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_metadata_values_must_be_strings():
     header = json.dumps({"__metadata__": {"format": "tme", "n_experts": 2}}).encode()
     # the safetensors header parser refuses it, so the message names the value and
     # the expected type but not the key
-    err = assert_format_error(
+    assert_format_error(
         raw_file(header),
         r"^invalid model file: header: expected a safetensors JSON header, "
         r"found invalid type: integer `2`, expected a string",
+        expect=("invalid_header", None),
     )
-    assert (err.kind, err.subject) == ("invalid_header", None)
 
 
 def test_not_a_model_file_without_metadata():
@@ -680,19 +685,20 @@ def _edit_meta(**changes) -> bytes:
 
 
 def test_wrong_format():
-    err = assert_format_error(
-        _edit_meta(format="onnx"), r'metadata `format`: expected "tme", found "onnx"$'
+    assert_format_error(
+        _edit_meta(format="onnx"),
+        r'metadata `format`: expected "tme", found "onnx"$',
+        expect=("unknown_format", "format"),
     )
-    assert (err.kind, err.subject) == ("unknown_format", "format")
 
 
 def test_unknown_format_version():
-    err = assert_format_error(
+    assert_format_error(
         _edit_meta(format_version="2"),
         r'metadata `format_version`: expected "1" \(the only version this reader '
         r'knows\), found "2"$',
+        expect=("unsupported_version", "format_version"),
     )
-    assert (err.kind, err.subject) == ("unsupported_version", "format_version")
 
 
 def test_missing_format_version():
@@ -705,21 +711,21 @@ def test_unknown_model_kind():
 
 
 def test_missing_n_outputs():
-    err = assert_format_error(
+    assert_format_error(
         _edit_meta(n_outputs=None),
         r"metadata `n_outputs`: expected a string value, found none$",
+        expect=("missing_metadata", "n_outputs"),
     )
-    assert (err.kind, err.subject) == ("missing_metadata", "n_outputs")
 
 
 @pytest.mark.parametrize("value", ["two", "2.5", "", "0x2"])
 def test_non_integer_n_experts(value):
-    err = assert_format_error(
+    assert_format_error(
         _edit_meta(n_experts=value),
         r"metadata `n_experts`: expected a non-negative decimal integer, "
         rf'found "{re.escape(value)}"$',
+        expect=("invalid_metadata", "n_experts"),
     )
-    assert (err.kind, err.subject) == ("invalid_metadata", "n_experts")
 
 
 def test_zero_n_experts():
@@ -791,10 +797,11 @@ def test_missing_required_tensor(name):
 def test_unexpected_extra_tensor(name, shape, kind, message):
     tensors, meta = parts()
     tensors[name] = np.ones(shape)
-    err = assert_format_error(
-        rebuild(tensors, meta), rf"tensor `{re.escape(name)}`: {re.escape(message)}"
+    assert_format_error(
+        rebuild(tensors, meta),
+        rf"tensor `{re.escape(name)}`: {re.escape(message)}",
+        expect=(kind, name),
     )
-    assert (err.kind, err.subject) == (kind, name)
 
 
 @pytest.mark.parametrize(
@@ -951,12 +958,12 @@ def test_absurd_dimensions_many_modes():
     # is over the input cap; the message quotes the value shortened
     data = _edit_meta(input_shape=json.dumps([1000] * 12))
     cap = tme.io.limits()["max_inputs"]
-    err = assert_format_error(
+    assert_format_error(
         data,
         r"metadata `input_shape`: number of inputs \(product of the dimensions\): "
         rf'expected at most {cap}, found "\[1000, 1000, [0-9, ]*"\.\.\.$',
+        expect=("too_large", "input_shape"),
     )
-    assert (err.kind, err.subject) == ("too_large", "input_shape")
 
 
 def test_trr_with_several_experts_rejected():

@@ -454,10 +454,46 @@ def test_wrong_column_count_in_a_row(small: Recording, tmp_path: Path) -> None:
         load_recording(folder)
 
 
-def test_wrong_column_name(small: Recording, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("name", "line", "column", "value", "match"),
+    [
+        ("tmg.csv", 0, 3, "r0c2", r"column 4 should be 'r0c02'; found 'r0c2'"),
+        ("tmg.csv", 3, 10, "high", r"tmg\.csv: line 4: .*number.*'high'"),
+        ("tmg.csv", 3, 10, "nan", r"tmg\.csv: line 4: expected finite"),
+        # last sample (line 61), was 29.5
+        (
+            "phases.csv",
+            60,
+            0,
+            "29.75",
+            r"phases\.csv: line 61: time_s 29\.75 disagrees",
+        ),
+        ("phases.csv", 8, 1, "rest", r"phases\.csv: line 9: phase .*found 'rest'"),
+        ("phases.csv", 2, 2, "6", r"phases\.csv: line 3: movement.*'6'"),
+        ("stimulus.csv", 2, 1, "1.5", r"stimulus\.csv: line 3: stimulus must be"),
+    ],
+    ids=[
+        "wrong_column_name",
+        "not_a_number",
+        "not_finite",
+        "timestamps_disagree",
+        "unknown_phase_label",
+        "movement_out_of_range",
+        "stimulus_out_of_range",
+    ],
+)
+def test_a_bad_cell_is_refused(
+    small: Recording,
+    tmp_path: Path,
+    name: str,
+    line: int,
+    column: int,
+    value: str,
+    match: str,
+) -> None:
     folder = _written(small, tmp_path)
-    _edit(folder / "tmg.csv", 0, 3, "r0c2")
-    with pytest.raises(ValueError, match=r"column 4 should be 'r0c02'; found 'r0c2'"):
+    _edit(folder / name, line, column, value)
+    with pytest.raises(ValueError, match=match):
         load_recording(folder)
 
 
@@ -468,51 +504,11 @@ def test_stimulus_columns_name_the_movements(small: Recording, tmp_path: Path) -
     assert names == (*small.movements[:2], "supination", *small.movements[3:])
 
 
-def test_not_a_number(small: Recording, tmp_path: Path) -> None:
-    folder = _written(small, tmp_path)
-    _edit(folder / "tmg.csv", 3, 10, "high")
-    with pytest.raises(ValueError, match=r"tmg\.csv: line 4: .*number.*'high'"):
-        load_recording(folder)
-    _edit(folder / "tmg.csv", 3, 10, "nan")
-    with pytest.raises(ValueError, match=r"tmg\.csv: line 4: expected finite"):
-        load_recording(folder)
-
-
 @pytest.mark.parametrize("name", ["tmg.csv", "stimulus.csv", "phases.csv"])
 def test_non_monotonic_timestamps(small: Recording, tmp_path: Path, name: str) -> None:
     folder = _written(small, tmp_path)
     _edit(folder / name, 6, 0, "0.0")
     with pytest.raises(ValueError, match=rf"{name}: time_s must be strictly"):
-        load_recording(folder)
-
-
-def test_timestamps_disagree(small: Recording, tmp_path: Path) -> None:
-    folder = _written(small, tmp_path)
-    _edit(folder / "phases.csv", 60, 0, "29.75")  # last sample (line 61), was 29.5
-    with pytest.raises(
-        ValueError, match=r"phases\.csv: line 61: time_s 29\.75 disagrees"
-    ):
-        load_recording(folder)
-
-
-def test_unknown_phase_label(small: Recording, tmp_path: Path) -> None:
-    folder = _written(small, tmp_path)
-    _edit(folder / "phases.csv", 8, 1, "rest")
-    with pytest.raises(ValueError, match=r"phases\.csv: line 9: phase .*found 'rest'"):
-        load_recording(folder)
-
-
-def test_movement_out_of_range(small: Recording, tmp_path: Path) -> None:
-    folder = _written(small, tmp_path)
-    _edit(folder / "phases.csv", 2, 2, "6")
-    with pytest.raises(ValueError, match=r"phases\.csv: line 3: movement.*'6'"):
-        load_recording(folder)
-
-
-def test_stimulus_out_of_range(small: Recording, tmp_path: Path) -> None:
-    folder = _written(small, tmp_path)
-    _edit(folder / "stimulus.csv", 2, 1, "1.5")
-    with pytest.raises(ValueError, match=r"stimulus\.csv: line 3: stimulus must be"):
         load_recording(folder)
 
 

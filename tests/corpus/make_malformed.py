@@ -95,23 +95,22 @@ def cases() -> list[tuple[str, bytes, str, str | None]]:
     def add(name: str, data: bytes, kind: str, subject: str | None = None) -> None:
         out.append((name, data, kind, subject))
 
+    def edited(d: dict, key, value) -> dict:
+        """A copy of `d` with `key` set to `value`, or removed for None."""
+        d = dict(d)
+        if value is None:
+            d.pop(key)
+        else:
+            d[key] = value
+        return d
+
     def edit_meta(base, key, value, kind, subject, name):
         t, m = base(rng)
-        m = dict(m)
-        if value is None:
-            m.pop(key)
-        else:
-            m[key] = value
-        add(name, pack(t, m), kind, subject)
+        add(name, pack(t, edited(m, key, value)), kind, subject)
 
     def edit_tensor(base, key, value, kind, subject, name, dtypes=None):
         t, m = base(rng)
-        t = dict(t)
-        if value is None:
-            t.pop(key)
-        else:
-            t[key] = value
-        add(name, pack(t, m, dtypes), kind, subject)
+        add(name, pack(edited(t, key, value), m, dtypes), kind, subject)
 
     # Envelope and layout
     add("truncated-3-bytes", b"\x01\x02\x03", "truncated")

@@ -104,6 +104,29 @@ fn split_flag(arg: &str) -> (String, Option<String>) {
     }
 }
 
+/// The `--json` switch, which takes no value.
+fn json_switch(inline: &Option<String>) -> Result<bool, String> {
+    match inline {
+        Some(_) => Err("--json takes no value".into()),
+        None => Ok(true),
+    }
+}
+
+/// The value of `flag`: its inline `=value`, else the next argument.
+fn flag_value(
+    flag: &str,
+    inline: Option<String>,
+    rest: &mut impl Iterator<Item = String>,
+    help: &str,
+) -> Result<String, String> {
+    match inline {
+        Some(v) => Ok(v),
+        None => rest
+            .next()
+            .ok_or_else(|| format!("{flag}: missing value (see {help})")),
+    }
+}
+
 /// Parses the arguments after `control`.
 fn parse_control(args: impl IntoIterator<Item = String>) -> Result<Command, String> {
     let mut a = ControlArgs {
@@ -124,10 +147,7 @@ fn parse_control(args: impl IntoIterator<Item = String>) -> Result<Command, Stri
         match flag.as_str() {
             "--help" | "-h" => return Ok(Command::ControlHelp),
             "--json" => {
-                if inline.is_some() {
-                    return Err("--json takes no value".into());
-                }
-                a.json = true;
+                a.json = json_switch(&inline)?;
                 continue;
             }
             "--model" | "--config" | "--frames" | "--rate" | "--steps" | "--spin-us"
@@ -145,12 +165,7 @@ fn parse_control(args: impl IntoIterator<Item = String>) -> Result<Command, Stri
             return Err(format!("{flag} given twice"));
         }
         seen.push(flag.clone());
-        let value = match inline {
-            Some(v) => v,
-            None => it
-                .next()
-                .ok_or_else(|| format!("{flag}: missing value (see control --help)"))?,
-        };
+        let value = flag_value(&flag, inline, &mut it, "control --help")?;
         let integer = |min: u64| match value.parse::<u64>() {
             Ok(n) if n >= min => Ok(n),
             _ => Err(format!(
@@ -227,10 +242,7 @@ pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Command, String> 
         match flag.as_str() {
             "--help" | "-h" => return Ok(Command::Help),
             "--json" => {
-                if inline.is_some() {
-                    return Err("--json takes no value".into());
-                }
-                json = true;
+                json = json_switch(&inline)?;
                 continue;
             }
             "--model" | "--synthetic" | "--experts" | "--outputs" | "--rank" | "--gate-rank"
@@ -240,12 +252,7 @@ pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Command, String> 
             }
             other => return Err(format!("unexpected argument `{other}` (see --help)")),
         }
-        let value = match inline {
-            Some(v) => v,
-            None => it
-                .next()
-                .ok_or_else(|| format!("{flag}: missing value (see --help)"))?,
-        };
+        let value = flag_value(&flag, inline, &mut it, "--help")?;
         let twice = || format!("{flag} given twice");
         match flag.as_str() {
             "--model" => {

@@ -59,6 +59,17 @@ pub struct LatencyRow {
     pub result: Result<Latency, String>,
 }
 
+impl LatencyRow {
+    /// The row of a measurement that worked.
+    fn measured(name: &'static str, flops: f64, latency: Latency) -> LatencyRow {
+        LatencyRow {
+            name,
+            flops,
+            result: Ok(latency),
+        }
+    }
+}
+
 /// One row of the batch table.
 pub struct BatchRow {
     pub n: usize,
@@ -223,27 +234,27 @@ fn bench(args: &Args, command: Vec<String>) -> Result<Results, String> {
     let mut latency = Vec::new();
     let mv = 2.0 * (p * c) as f64;
     let r = measure::latency(calls, &xs, p, |x| predictor.predict(x, &mut y));
-    latency.push(LatencyRow {
-        name: "predict (f64)",
-        flops: mv,
-        result: Ok(r.map_err(err("predict"))?),
-    });
+    latency.push(LatencyRow::measured(
+        "predict (f64)",
+        mv,
+        r.map_err(err("predict"))?,
+    ));
     let r = measure::latency(calls, &xs32, p, |x| predictor.predict_f32(x, &mut y32));
-    latency.push(LatencyRow {
-        name: "predict_f32",
-        flops: mv,
-        result: Ok(r.map_err(err("predict_f32"))?),
-    });
+    latency.push(LatencyRow::measured(
+        "predict_f32",
+        mv,
+        r.map_err(err("predict_f32"))?,
+    ));
     let gate_flops = match model.kind() {
         ModelKind::Trr => 0.0,
         _ => 2.0 * (p * k) as f64,
     };
     let r = measure::latency(calls, &xs, p, |x| predictor.gate(x, &mut g));
-    latency.push(LatencyRow {
-        name: "gate",
-        flops: gate_flops,
-        result: Ok(r.map_err(err("gate"))?),
-    });
+    latency.push(LatencyRow::measured(
+        "gate",
+        gate_flops,
+        r.map_err(err("gate"))?,
+    ));
     let result = if model.has_predictive_covariance() {
         let r = measure::latency(calls, &xs, p, |x| {
             predictor.predict_covariance(x, &mut y, &mut cov)

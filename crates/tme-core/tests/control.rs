@@ -1297,30 +1297,33 @@ fn config_error_files() {
     assert_eq!(err.io_kind(), Some(std::io::ErrorKind::NotFound));
     assert!(err.to_string().contains("missing.json"), "{err}");
 
-    let big = dir.join("big.json");
-    std::fs::write(&big, vec![b' '; MAX_CONFIG_BYTES as usize + 1]).unwrap();
-    assert_config_error(
-        ControlConfig::load(&big).unwrap_err(),
-        "",
-        "at most 1048576 bytes",
-        "big.json",
-    );
-
-    let latin1 = dir.join("latin1.json");
-    std::fs::write(&latin1, b"{\"rate_hz\": \"\xe9\"}").unwrap();
-    assert_config_error(
-        ControlConfig::load(&latin1).unwrap_err(),
-        "",
-        "UTF-8",
-        "byte 13",
-    );
-
-    std::fs::write(&path, b"{\"rate_hz\": 100}").unwrap();
-    assert_config_error(
-        ControlConfig::load(&path).unwrap_err(),
-        "arm",
-        "an object",
-        "missing key",
-    );
+    let big = vec![b' '; MAX_CONFIG_BYTES as usize + 1];
+    let cases: [(&str, &[u8], &str, &str, &str); 3] = [
+        ("big.json", &big, "", "at most 1048576 bytes", "big.json"),
+        (
+            "latin1.json",
+            b"{\"rate_hz\": \"\xe9\"}",
+            "",
+            "UTF-8",
+            "byte 13",
+        ),
+        (
+            "control.json",
+            b"{\"rate_hz\": 100}",
+            "arm",
+            "an object",
+            "missing key",
+        ),
+    ];
+    for (name, bytes, key, expected, found) in cases {
+        let file = dir.join(name);
+        std::fs::write(&file, bytes).unwrap();
+        assert_config_error(
+            ControlConfig::load(&file).unwrap_err(),
+            key,
+            expected,
+            found,
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -3,7 +3,7 @@
 //! and that the message gives the expected and the found value.
 
 use tme_core::{limits, Error, FormatError, FormatErrorKind as K, Model, ModelKind};
-use tme_testkit::{f32_tensor, f64_tensor, model_file, FileSpec, Spec};
+use tme_testkit::{f32_tensor, f64_tensor, model_file, FileSpec, Spec, Tensor};
 
 /// The reference file: tme, input [2, 3], K = 2, D_out = 2, gate rank 2, expert ranks 1 and 2.
 fn base() -> FileSpec {
@@ -42,12 +42,60 @@ fn expect(bytes: &[u8], kind: K, subject: Option<&str>, fragments: &[&str]) {
     assert_eq!(Error::Format(e).format_kind(), Some(kind));
 }
 
+/// For each tensor, asserts that `file` with it in place of its namesake fails with
+/// `kind`, naming the tensor, and with every fragment in the message.
+fn expect_replaced(file: &FileSpec, kind: K, cases: &[(Tensor, &[&str])]) {
+    for (tensor, fragments) in cases {
+        let mut f = file.clone();
+        f.replace(tensor.clone());
+        expect(&f.to_bytes(), kind, Some(&tensor.name), fragments);
+    }
+}
+
+/// As [`expect_replaced`], for tensors added to `file`.
+fn expect_pushed(file: &FileSpec, kind: K, cases: &[(Tensor, &[&str])]) {
+    for (tensor, fragments) in cases {
+        let mut f = file.clone();
+        f.push(tensor.clone());
+        expect(&f.to_bytes(), kind, Some(&tensor.name), fragments);
+    }
+}
+
+/// For each (tensor, element, value), asserts that the reference file with that
+/// element set fails as non-finite, naming the tensor, with every fragment.
+fn expect_non_finite(cases: &[(&str, usize, f64, &[&str])]) {
+    for &(name, index, value, fragments) in cases {
+        let mut f = base();
+        f.set_value(name, index, value);
+        expect(&f.to_bytes(), K::NonFinite, Some(name), fragments);
+    }
+}
+
+/// A metadata edit and the error it gives: key, value, kind, subject, fragments.
+type MetaCase<'a> = (&'a str, &'a str, K, Option<&'a str>, &'a [&'a str]);
+
+/// For each (key, value, kind, subject, fragments), asserts that `file` with the
+/// metadata `key` set to `value` fails with that kind, subject and fragments.
+fn expect_meta(file: &FileSpec, cases: &[MetaCase]) {
+    for &(key, value, kind, subject, fragments) in cases {
+        let mut f = file.clone();
+        f.set_meta(key, value);
+        expect(&f.to_bytes(), kind, subject, fragments);
+    }
+}
+
 /// Raw safetensors bytes: length prefix, header text, data.
 fn raw(header: &str, data: &[u8]) -> Vec<u8> {
     let mut out = (header.len() as u64).to_le_bytes().to_vec();
     out.extend_from_slice(header.as_bytes());
     out.extend_from_slice(data);
     out
+}
+
+/// A hand-made trr file: the metadata [`META`], then `tensors` (header entries) over
+/// `data_len` zero bytes.
+fn trr_raw(tensors: &str, data_len: usize) -> Vec<u8> {
+    raw(&format!("{{{META},{tensors}}}"), &vec![0u8; data_len])
 }
 
 const META: &str = r#""__metadata__":{"format":"tme","format_version":"1","model":"trr","input_shape":"[3]","n_experts":"1","n_outputs":"1"}"#;
@@ -82,9 +130,9 @@ fn the_reference_file_is_valid() {
     assert_eq!(model.experts()[0].bias(), file.values("expert.0.bias"));
     assert_eq!(model.input_mean().unwrap(), file.values("input.mean"));
     // The hand-made trr header used below is valid too.
-    let m = Model::from_bytes(&raw(
-        &format!(r#"{{{META},"expert.0.bias":{{"dtype":"F64","shape":[1],"data_offsets":[0,8]}},"expert.0.factor.0":{{"dtype":"F64","shape":[1,1,3],"data_offsets":[8,32]}}}}"#),
-        &[0u8; 32],
+    let m = Model::from_bytes(&trr_raw(
+        r#""expert.0.bias":{"dtype":"F64","shape":[1],"data_offsets":[0,8]},"expert.0.factor.0":{"dtype":"F64","shape":[1,1,3],"data_offsets":[8,32]}"#,
+        32,
     ))
     .unwrap();
     assert_eq!(m.kind(), ModelKind::Trr);
@@ -180,17 +228,17 @@ fn header_over_the_cap() {
 
 #[test]
 fn wrong_dtype() {
-    let mut f = base();
-    f.replace(f32_tensor("expert.0.bias", &[2], &[1.0, 2.0]));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &base(),
         K::Dtype,
-        Some("expert.0.bias"),
-        &["`expert.0.bias`", "expected dtype F64", "found F32"],
+        &[
+            (
+                f32_tensor("expert.0.bias", &[2], &[1.0, 2.0]),
+                &["`expert.0.bias`", "expected dtype F64", "found F32"],
+            ),
+            (f32_tensor("input.mean", &[2, 3], &[0.0; 6]), &["found F32"]),
+        ],
     );
-    let mut f = base();
-    f.replace(f32_tensor("input.mean", &[2, 3], &[0.0; 6]));
-    expect(&f.to_bytes(), K::Dtype, Some("input.mean"), &["found F32"]);
 }
 
 #[test]
@@ -235,279 +283,239 @@ fn missing_tensor() {
 
 #[test]
 fn unexpected_tensor() {
-    let mut f = base();
-    f.push(f64_tensor("gate.factor.2", &[2, 2, 4], &[0.0; 16]));
-    expect(
-        &f.to_bytes(),
+    expect_pushed(
+        &base(),
         K::UnexpectedTensor,
-        Some("gate.factor.2"),
         &[
-            "`gate.factor.2`",
-            "input_shape [2, 3] has 2 mode(s)",
-            "0..=1",
+            (
+                f64_tensor("gate.factor.2", &[2, 2, 4], &[0.0; 16]),
+                &[
+                    "`gate.factor.2`",
+                    "input_shape [2, 3] has 2 mode(s)",
+                    "0..=1",
+                ],
+            ),
+            (
+                f64_tensor("expert.0.factor.2", &[2, 1, 1], &[0.0; 2]),
+                &["2 mode(s)"],
+            ),
+            (
+                f64_tensor("decoder.weight", &[1], &[0.0]),
+                &["`decoder.weight`", "format v1 defines"],
+            ),
+            (
+                f64_tensor("expert.01.bias", &[2], &[0.0; 2]),
+                &["format v1 defines"],
+            ),
         ],
     );
-    let mut f = base();
-    f.push(f64_tensor("expert.0.factor.2", &[2, 1, 1], &[0.0; 2]));
-    expect(
-        &f.to_bytes(),
-        K::UnexpectedTensor,
-        Some("expert.0.factor.2"),
-        &["2 mode(s)"],
-    );
-    let mut f = base();
-    f.push(f64_tensor("decoder.weight", &[1], &[0.0]));
-    expect(
-        &f.to_bytes(),
-        K::UnexpectedTensor,
-        Some("decoder.weight"),
-        &["`decoder.weight`", "format v1 defines"],
-    );
-    let mut f = base();
-    f.push(f64_tensor("expert.01.bias", &[2], &[0.0; 2]));
-    expect(
-        &f.to_bytes(),
-        K::UnexpectedTensor,
-        Some("expert.01.bias"),
-        &["format v1 defines"],
-    );
     // A gate in a trr file, experts in a tlr file.
-    let mut f = model_file(&spec("trr"));
-    f.push(f64_tensor("gate.bias", &[1], &[0.0]));
-    expect(
-        &f.to_bytes(),
+    expect_pushed(
+        &model_file(&spec("trr")),
         K::UnexpectedTensor,
-        Some("gate.bias"),
-        &["a trr model has no gate"],
+        &[(
+            f64_tensor("gate.bias", &[1], &[0.0]),
+            &["a trr model has no gate"],
+        )],
     );
-    let mut f = model_file(&spec("tlr"));
-    f.push(f64_tensor("expert.0.bias", &[1], &[0.0]));
-    expect(
-        &f.to_bytes(),
+    expect_pushed(
+        &model_file(&spec("tlr")),
         K::UnexpectedTensor,
-        Some("expert.0.bias"),
-        &["a tlr model has no experts"],
-    );
-    let mut f = model_file(&spec("tlr"));
-    f.push(f64_tensor("expert.0.covariance", &[1, 1], &[1.0]));
-    expect(
-        &f.to_bytes(),
-        K::UnexpectedTensor,
-        Some("expert.0.covariance"),
-        &["no experts"],
+        &[
+            (
+                f64_tensor("expert.0.bias", &[1], &[0.0]),
+                &["a tlr model has no experts"],
+            ),
+            (
+                f64_tensor("expert.0.covariance", &[1, 1], &[1.0]),
+                &["no experts"],
+            ),
+        ],
     );
 }
 
 #[test]
 fn shape_mismatch() {
-    let mut f = base();
-    f.replace(f64_tensor("expert.1.factor.0", &[2, 2, 3], &[0.0; 12]));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &base(),
         K::Shape,
-        Some("expert.1.factor.0"),
         &[
-            "tensor `expert.1.factor.0`: expected shape [2, R, 2]",
-            "found [2, 2, 3]",
+            (
+                f64_tensor("expert.1.factor.0", &[2, 2, 3], &[0.0; 12]),
+                &[
+                    "tensor `expert.1.factor.0`: expected shape [2, R, 2]",
+                    "found [2, 2, 3]",
+                ],
+            ),
+            (
+                f64_tensor("expert.0.factor.1", &[3, 1, 3], &[0.0; 9]),
+                &[
+                    "expected shape [2, 1, 3]",
+                    "n_outputs = 2",
+                    "found [3, 1, 3]",
+                ],
+            ),
+            (
+                f64_tensor("input.mean", &[3, 2], &[0.0; 6]),
+                &["expected shape [2, 3]", "found [3, 2]"],
+            ),
+            (
+                f64_tensor("expert.0.bias", &[3], &[0.0; 3]),
+                &["expected shape [2]", "found [3]"],
+            ),
+            (
+                f64_tensor("expert.0.covariance", &[4], &[1.0, 0.0, 0.0, 1.0]),
+                &["expected shape [2, 2]", "found [4]"],
+            ),
+            (
+                f64_tensor("gate.factor.0", &[2, 2], &[0.0; 4]),
+                &["found [2, 2]"],
+            ),
+            // Rank 0 is a zero dim.
+            (
+                f64_tensor("gate.factor.0", &[2, 0, 2], &[]),
+                &["rank R >= 1", "found [2, 0, 2]"],
+            ),
         ],
-    );
-    let mut f = base();
-    f.replace(f64_tensor("expert.0.factor.1", &[3, 1, 3], &[0.0; 9]));
-    expect(
-        &f.to_bytes(),
-        K::Shape,
-        Some("expert.0.factor.1"),
-        &[
-            "expected shape [2, 1, 3]",
-            "n_outputs = 2",
-            "found [3, 1, 3]",
-        ],
-    );
-    let mut f = base();
-    f.replace(f64_tensor("input.mean", &[3, 2], &[0.0; 6]));
-    expect(
-        &f.to_bytes(),
-        K::Shape,
-        Some("input.mean"),
-        &["expected shape [2, 3]", "found [3, 2]"],
-    );
-    let mut f = base();
-    f.replace(f64_tensor("expert.0.bias", &[3], &[0.0; 3]));
-    expect(
-        &f.to_bytes(),
-        K::Shape,
-        Some("expert.0.bias"),
-        &["expected shape [2]", "found [3]"],
-    );
-    let mut f = base();
-    f.replace(f64_tensor(
-        "expert.0.covariance",
-        &[4],
-        &[1.0, 0.0, 0.0, 1.0],
-    ));
-    expect(
-        &f.to_bytes(),
-        K::Shape,
-        Some("expert.0.covariance"),
-        &["expected shape [2, 2]", "found [4]"],
-    );
-    let mut f = base();
-    f.replace(f64_tensor("gate.factor.0", &[2, 2], &[0.0; 4]));
-    expect(
-        &f.to_bytes(),
-        K::Shape,
-        Some("gate.factor.0"),
-        &["found [2, 2]"],
-    );
-    // Rank 0 is a zero dim.
-    let mut f = base();
-    f.replace(f64_tensor("gate.factor.0", &[2, 0, 2], &[]));
-    expect(
-        &f.to_bytes(),
-        K::Shape,
-        Some("gate.factor.0"),
-        &["rank R >= 1", "found [2, 0, 2]"],
     );
 }
 
 #[test]
 fn rank_mismatch_across_modes() {
-    let mut f = base();
-    f.replace(f64_tensor("expert.1.factor.1", &[2, 3, 3], &[0.0; 18]));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &base(),
         K::RankMismatch,
-        Some("expert.1.factor.1"),
-        &["tensor `expert.1.factor.1`: expected shape [2, 2, 3] (rank 2, as in `expert.1.factor.0`)", "found [2, 3, 3]"],
-    );
-    let mut f = base();
-    f.replace(f64_tensor("gate.factor.1", &[2, 1, 3], &[0.0; 6]));
-    expect(
-        &f.to_bytes(),
-        K::RankMismatch,
-        Some("gate.factor.1"),
-        &["expected shape [2, 2, 3]", "found [2, 1, 3]"],
+        &[
+            (
+                f64_tensor("expert.1.factor.1", &[2, 3, 3], &[0.0; 18]),
+                &["tensor `expert.1.factor.1`: expected shape [2, 2, 3] (rank 2, as in `expert.1.factor.0`)", "found [2, 3, 3]"],
+            ),
+            (
+                f64_tensor("gate.factor.1", &[2, 1, 3], &[0.0; 6]),
+                &["expected shape [2, 2, 3]", "found [2, 1, 3]"],
+            ),
+        ],
     );
 }
 
 #[test]
 fn expert_count_mismatch() {
     // A third expert in a file that declares two.
-    let mut f = base();
-    f.push(f64_tensor("expert.2.bias", &[2], &[0.0; 2]));
-    expect(
-        &f.to_bytes(),
+    expect_pushed(
+        &base(),
         K::ExpertCount,
-        Some("expert.2.bias"),
-        &[
-            "expected experts numbered 0..=1",
-            "`n_experts` = 2",
-            "found expert 2",
-        ],
+        &[(
+            f64_tensor("expert.2.bias", &[2], &[0.0; 2]),
+            &[
+                "expected experts numbered 0..=1",
+                "`n_experts` = 2",
+                "found expert 2",
+            ],
+        )],
     );
     // Metadata says three, the gate has two classes.
-    let mut f = base();
-    f.set_meta("n_experts", "3");
-    expect(
-        &f.to_bytes(),
-        K::ExpertCount,
-        Some("gate.bias"),
-        &["expected shape [3]", "n_experts = 3", "found [2]"],
+    expect_meta(
+        &base(),
+        &[(
+            "n_experts",
+            "3",
+            K::ExpertCount,
+            Some("gate.bias"),
+            &["expected shape [3]", "n_experts = 3", "found [2]"],
+        )],
     );
-    let mut f = base();
-    f.replace(f64_tensor("gate.factor.1", &[3, 2, 3], &[0.0; 18]));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &base(),
         K::ExpertCount,
-        Some("gate.factor.1"),
-        &["n_experts = 2", "found [3, 2, 3]"],
+        &[(
+            f64_tensor("gate.factor.1", &[3, 2, 3], &[0.0; 18]),
+            &["n_experts = 2", "found [3, 2, 3]"],
+        )],
     );
     // A tlr classifier with fewer classes in its tensors than declared.
-    let mut f = model_file(&spec("tlr"));
-    f.set_meta("n_experts", "4");
-    expect(
-        &f.to_bytes(),
-        K::ExpertCount,
-        Some("gate.bias"),
-        &["expected shape [4]", "found [2]"],
+    expect_meta(
+        &model_file(&spec("tlr")),
+        &[(
+            "n_experts",
+            "4",
+            K::ExpertCount,
+            Some("gate.bias"),
+            &["expected shape [4]", "found [2]"],
+        )],
     );
 }
 
 #[test]
 fn nan_value() {
-    let mut f = base();
-    f.set_value("expert.0.factor.1", 2, f64::NAN);
-    expect(
-        &f.to_bytes(),
-        K::NonFinite,
-        Some("expert.0.factor.1"),
-        &[
-            "`expert.0.factor.1`",
-            "expected finite values",
-            "found NaN",
-            "element 2",
-            "index [0, 0, 2]",
-        ],
-    );
-    let mut f = base();
-    f.set_value("expert.1.covariance", 3, f64::NAN);
-    expect(
-        &f.to_bytes(),
-        K::NonFinite,
-        Some("expert.1.covariance"),
-        &["NaN", "index [1, 1]"],
-    );
+    expect_non_finite(&[
+        (
+            "expert.0.factor.1",
+            2,
+            f64::NAN,
+            &[
+                "`expert.0.factor.1`",
+                "expected finite values",
+                "found NaN",
+                "element 2",
+                "index [0, 0, 2]",
+            ],
+        ),
+        ("expert.1.covariance", 3, f64::NAN, &["NaN", "index [1, 1]"]),
+    ]);
 }
 
 #[test]
 fn inf_value() {
-    let mut f = base();
-    f.set_value("gate.bias", 1, f64::NEG_INFINITY);
-    expect(
-        &f.to_bytes(),
-        K::NonFinite,
-        Some("gate.bias"),
-        &["found -inf", "element 1"],
-    );
-    let mut f = base();
-    f.set_value("input.mean", 4, f64::INFINITY);
-    expect(
-        &f.to_bytes(),
-        K::NonFinite,
-        Some("input.mean"),
-        &["found inf", "index [1, 1]"],
-    );
+    expect_non_finite(&[
+        (
+            "gate.bias",
+            1,
+            f64::NEG_INFINITY,
+            &["found -inf", "element 1"],
+        ),
+        (
+            "input.mean",
+            4,
+            f64::INFINITY,
+            &["found inf", "index [1, 1]"],
+        ),
+    ]);
 }
 
 #[test]
 fn unknown_format_or_version() {
-    let mut f = base();
-    f.set_meta("format_version", "2");
-    expect(
-        &f.to_bytes(),
-        K::UnsupportedVersion,
-        Some("format_version"),
-        &["expected \"1\"", "found \"2\""],
-    );
-    let mut f = base();
-    f.set_meta("format", "onnx");
-    expect(
-        &f.to_bytes(),
-        K::UnknownFormat,
-        Some("format"),
-        &["expected \"tme\"", "found \"onnx\""],
+    expect_meta(
+        &base(),
+        &[
+            (
+                "format_version",
+                "2",
+                K::UnsupportedVersion,
+                Some("format_version"),
+                &["expected \"1\"", "found \"2\""],
+            ),
+            (
+                "format",
+                "onnx",
+                K::UnknownFormat,
+                Some("format"),
+                &["expected \"tme\"", "found \"onnx\""],
+            ),
+        ],
     );
 }
 
 #[test]
 fn unknown_model_kind() {
-    let mut f = base();
-    f.set_meta("model", "gmm");
-    expect(
-        &f.to_bytes(),
-        K::UnknownModelKind,
-        Some("model"),
-        &["\"tme\", \"trr\", \"tlr\"", "found \"gmm\""],
+    expect_meta(
+        &base(),
+        &[(
+            "model",
+            "gmm",
+            K::UnknownModelKind,
+            Some("model"),
+            &["\"tme\", \"trr\", \"tlr\"", "found \"gmm\""],
+        )],
     );
 }
 
@@ -592,15 +600,6 @@ fn invalid_metadata() {
 
 #[test]
 fn absurd_declared_dimensions() {
-    // Metadata declaring 10^10 inputs, with small tensors that look plausible.
-    let mut f = base();
-    f.set_meta("input_shape", "[100000, 100000]");
-    expect(
-        &f.to_bytes(),
-        K::TooLarge,
-        Some("input_shape"),
-        &[&limits::MAX_INPUTS.to_string(), "[100000, 100000]"],
-    );
     // A dimension beyond u64.
     let mut f = base();
     f.set_meta("input_shape", "[2, 184467440737095516160]");
@@ -608,59 +607,66 @@ fn absurd_declared_dimensions() {
         format_error(&f.to_bytes()).kind(),
         K::InvalidMetadata | K::TooLarge
     ));
-    // Too many modes, experts, outputs.
-    let mut f = base();
-    f.set_meta(
-        "input_shape",
-        &format!("[{}]", vec!["1"; limits::MAX_MODES + 1].join(", ")),
-    );
-    expect(
-        &f.to_bytes(),
-        K::TooLarge,
-        Some("input_shape"),
-        &["number of modes", &limits::MAX_MODES.to_string()],
-    );
-    let mut f = base();
-    f.set_meta("n_experts", "1000000");
-    expect(
-        &f.to_bytes(),
-        K::TooLarge,
-        Some("n_experts"),
-        &["1000000", &limits::MAX_EXPERTS.to_string()],
-    );
-    let mut f = base();
-    f.set_meta("n_outputs", "99999999999999999999999");
-    expect(
-        &f.to_bytes(),
-        K::TooLarge,
-        Some("n_outputs"),
-        &["99999999999999999999999"],
-    );
-    // P within its cap, but the folded matrix (P x 6 columns) over the cap.
-    let mut f = base();
-    f.set_meta("input_shape", "[4096, 4096]");
-    expect(
-        &f.to_bytes(),
-        K::TooLarge,
-        None,
-        &["folded weights", &limits::MAX_DENSE_ENTRIES.to_string()],
+    let too_many_modes = format!("[{}]", vec!["1"; limits::MAX_MODES + 1].join(", "));
+    expect_meta(
+        &base(),
+        &[
+            // Metadata declaring 10^10 inputs, with small tensors that look plausible.
+            (
+                "input_shape",
+                "[100000, 100000]",
+                K::TooLarge,
+                Some("input_shape"),
+                &[&limits::MAX_INPUTS.to_string(), "[100000, 100000]"],
+            ),
+            // Too many modes, experts, outputs.
+            (
+                "input_shape",
+                &too_many_modes,
+                K::TooLarge,
+                Some("input_shape"),
+                &["number of modes", &limits::MAX_MODES.to_string()],
+            ),
+            (
+                "n_experts",
+                "1000000",
+                K::TooLarge,
+                Some("n_experts"),
+                &["1000000", &limits::MAX_EXPERTS.to_string()],
+            ),
+            (
+                "n_outputs",
+                "99999999999999999999999",
+                K::TooLarge,
+                Some("n_outputs"),
+                &["99999999999999999999999"],
+            ),
+            // P within its cap, but the folded matrix (P x 6 columns) over the cap.
+            (
+                "input_shape",
+                "[4096, 4096]",
+                K::TooLarge,
+                None,
+                &["folded weights", &limits::MAX_DENSE_ENTRIES.to_string()],
+            ),
+        ],
     );
     // A header declaring a huge tensor shape over a few bytes of data.
-    let header = format!(
-        r#"{{{META},"expert.0.bias":{{"dtype":"F64","shape":[1],"data_offsets":[0,8]}},"expert.0.factor.0":{{"dtype":"F64","shape":[1,1000000000,3],"data_offsets":[8,32]}}}}"#
-    );
     expect(
-        &raw(&header, &[0u8; 32]),
+        &trr_raw(
+            r#""expert.0.bias":{"dtype":"F64","shape":[1],"data_offsets":[0,8]},"expert.0.factor.0":{"dtype":"F64","shape":[1,1000000000,3],"data_offsets":[8,32]}"#,
+            32,
+        ),
         K::Layout,
         Some("expert.0.factor.0"),
         &["expected 24000000000 bytes", "found 24 bytes"],
     );
     // A shape whose byte size overflows.
-    let header = format!(
-        r#"{{{META},"expert.0.bias":{{"dtype":"F64","shape":[4611686018427387904,4611686018427387904],"data_offsets":[0,8]}}}}"#
-    );
     expect(
-        &raw(&header, &[0u8; 8]),
+        &trr_raw(
+            r#""expert.0.bias":{"dtype":"F64","shape":[4611686018427387904,4611686018427387904],"data_offsets":[0,8]}"#,
+            8,
+        ),
         K::Layout,
         Some("expert.0.bias"),
         &["absurdly large"],
@@ -714,11 +720,11 @@ fn absurd_declared_dimensions() {
 
 #[test]
 fn offsets_not_contiguous() {
-    let header = format!(
-        r#"{{{META},"expert.0.bias":{{"dtype":"F64","shape":[1],"data_offsets":[0,8]}},"expert.0.factor.0":{{"dtype":"F64","shape":[1,1,3],"data_offsets":[16,40]}}}}"#
-    );
     expect(
-        &raw(&header, &[0u8; 40]),
+        &trr_raw(
+            r#""expert.0.bias":{"dtype":"F64","shape":[1],"data_offsets":[0,8]},"expert.0.factor.0":{"dtype":"F64","shape":[1,1,3],"data_offsets":[16,40]}"#,
+            40,
+        ),
         K::Layout,
         Some("expert.0.factor.0"),
         &["expected data_offsets starting at 8", "found [16, 40]"],
@@ -727,69 +733,51 @@ fn offsets_not_contiguous() {
 
 #[test]
 fn covariance_not_positive_definite() {
-    let mut f = base();
-    f.replace(f64_tensor(
-        "expert.1.covariance",
-        &[2, 2],
-        &[1.0, 2.0, 2.0, 1.0],
-    ));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &base(),
         K::Covariance,
-        Some("expert.1.covariance"),
         &[
-            "`expert.1.covariance`",
-            "expected a positive definite matrix",
-            "Cholesky",
+            (
+                f64_tensor("expert.1.covariance", &[2, 2], &[1.0, 2.0, 2.0, 1.0]),
+                &[
+                    "`expert.1.covariance`",
+                    "expected a positive definite matrix",
+                    "Cholesky",
+                ],
+            ),
+            (
+                f64_tensor("expert.0.covariance", &[2, 2], &[0.0, 0.0, 0.0, 0.0]),
+                &["positive definite"],
+            ),
         ],
     );
-    let mut f = base();
-    f.replace(f64_tensor(
-        "expert.0.covariance",
-        &[2, 2],
-        &[0.0, 0.0, 0.0, 0.0],
-    ));
-    expect(
-        &f.to_bytes(),
-        K::Covariance,
-        Some("expert.0.covariance"),
-        &["positive definite"],
-    );
     // trr's optional covariance is checked as well.
-    let mut f = model_file(&Spec {
-        trr_covariance: true,
-        ..spec("trr")
-    });
-    f.replace(f64_tensor(
-        "expert.0.covariance",
-        &[2, 2],
-        &[-1.0, 0.0, 0.0, 1.0],
-    ));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &model_file(&Spec {
+            trr_covariance: true,
+            ..spec("trr")
+        }),
         K::Covariance,
-        Some("expert.0.covariance"),
-        &["positive definite"],
+        &[(
+            f64_tensor("expert.0.covariance", &[2, 2], &[-1.0, 0.0, 0.0, 1.0]),
+            &["positive definite"],
+        )],
     );
 }
 
 #[test]
 fn covariance_not_symmetric() {
-    let mut f = base();
-    f.replace(f64_tensor(
-        "expert.0.covariance",
-        &[2, 2],
-        &[1.0, 0.5, 0.7, 1.0],
-    ));
-    expect(
-        &f.to_bytes(),
+    expect_replaced(
+        &base(),
         K::Covariance,
-        Some("expert.0.covariance"),
-        &[
-            "expected a symmetric matrix",
-            "[0, 1] = 0.5",
-            "[1, 0] = 0.7",
-        ],
+        &[(
+            f64_tensor("expert.0.covariance", &[2, 2], &[1.0, 0.5, 0.7, 1.0]),
+            &[
+                "expected a symmetric matrix",
+                "[0, 1] = 0.5",
+                "[1, 0] = 0.7",
+            ],
+        )],
     );
     // Rounding-level asymmetry is accepted (and symmetrised).
     let mut f = base();

@@ -212,6 +212,14 @@ fn module(path: &str) -> ModPath {
         .collect()
 }
 
+/// Sources keyed by module path, from (path, text) pairs.
+fn sources_of<const N: usize>(modules: [(&str, &str); N]) -> BTreeMap<ModPath, String> {
+    modules
+        .into_iter()
+        .map(|(p, s)| (module(p), s.to_string()))
+        .collect()
+}
+
 #[test]
 fn the_module_graph_is_acyclic() {
     let krate = Crate::new(&read_sources());
@@ -251,14 +259,11 @@ fn the_module_graph_is_acyclic() {
 
 #[test]
 fn a_cycle_through_a_re_export_is_found() {
-    let sources: BTreeMap<ModPath, String> = [
+    let sources = sources_of([
         ("", "mod a; mod b; pub use a::Thing; pub use b::Other;"),
         ("a", "use crate::Other; // crate::b, through the root\npub struct Thing;"),
         ("b", "/// Uses [`crate::a`] in a comment only.\npub struct Other;\nfn f() { let _ = \"crate::a::x\"; }"),
-    ]
-    .into_iter()
-    .map(|(p, s)| (module(p), s.to_string()))
-    .collect();
+    ]);
     assert_eq!(find_cycle(&Crate::new(&sources).edges()), None);
 
     let mut sources = sources;
@@ -271,7 +276,7 @@ fn a_cycle_through_a_re_export_is_found() {
 
     // A parent re-exporting its child is not a use; calling into it is, and so is a
     // child's use of its parent.
-    let family: BTreeMap<ModPath, String> = [
+    let family = sources_of([
         ("", "mod p;"),
         (
             "p",
@@ -281,10 +286,7 @@ fn a_cycle_through_a_re_export_is_found() {
             "p::c",
             "use super::helper; pub struct Item; pub struct Other;",
         ),
-    ]
-    .into_iter()
-    .map(|(p, s)| (module(p), s.to_string()))
-    .collect();
+    ]);
     assert_eq!(find_cycle(&Crate::new(&family).edges()), None);
     let mut family = family;
     family.insert(
@@ -294,16 +296,13 @@ fn a_cycle_through_a_re_export_is_found() {
     assert!(find_cycle(&Crate::new(&family).edges()).is_some());
 
     // #[cfg(test)] items are left out.
-    let tested: BTreeMap<ModPath, String> = [
+    let tested = sources_of([
         ("", "mod x; mod y;"),
         ("x", "use crate::y::f;"),
         (
             "y",
             "pub fn f() {}\n#[cfg(test)]\nmod tests { use crate::x; }",
         ),
-    ]
-    .into_iter()
-    .map(|(p, s)| (module(p), s.to_string()))
-    .collect();
+    ]);
     assert_eq!(find_cycle(&Crate::new(&tested).edges()), None);
 }

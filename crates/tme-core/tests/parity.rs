@@ -97,16 +97,14 @@ fn check_model(spec: &Spec, n: usize) {
         }
     }
 
-    let mut ys = vec![0.0; n * len];
-    model
-        .predict_batch(&xs, &mut ys, Parallelism::Sequential)
-        .unwrap();
-    assert_within("predict_batch", &ys, &want_y, &tol_y);
-    let mut ys_par = vec![0.0; n * len];
-    model
-        .predict_batch(&xs, &mut ys_par, Parallelism::Threads(2))
-        .unwrap();
-    assert_within("predict_batch threads", &ys_par, &want_y, &tol_y);
+    for (what, parallelism) in [
+        ("predict_batch", Parallelism::Sequential),
+        ("predict_batch threads", Parallelism::Threads(2)),
+    ] {
+        let mut ys = vec![0.0; n * len];
+        model.predict_batch(&xs, &mut ys, parallelism).unwrap();
+        assert_within(what, &ys, &want_y, &tol_y);
+    }
     let mut gs = vec![0.0; n * k];
     model
         .gate_batch(&xs, &mut gs, Parallelism::Sequential)

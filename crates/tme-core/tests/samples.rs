@@ -44,33 +44,17 @@ fn wrong_sample_length() {
     let mut cov = [SENTINEL; 4];
     for n in [0, 5, 7, 600] {
         let x = vec![0.5; n];
-        assert_shape(
-            p.predict(&x, &mut y).unwrap_err(),
-            "x",
-            Length::Exactly(6),
-            n,
-        );
-        assert_shape(p.gate(&x, &mut g).unwrap_err(), "x", Length::Exactly(6), n);
-        assert_shape(
-            p.predict_with_gate(&x, &mut y, &mut g).unwrap_err(),
-            "x",
-            Length::Exactly(6),
-            n,
-        );
-        assert_shape(
-            p.predict_covariance(&x, &mut y, &mut cov).unwrap_err(),
-            "x",
-            Length::Exactly(6),
-            n,
-        );
         let x32 = vec![0.5f32; n];
         let mut y32 = [0.0f32; 2];
-        assert_shape(
+        for err in [
+            p.predict(&x, &mut y).unwrap_err(),
+            p.gate(&x, &mut g).unwrap_err(),
+            p.predict_with_gate(&x, &mut y, &mut g).unwrap_err(),
+            p.predict_covariance(&x, &mut y, &mut cov).unwrap_err(),
             p.predict_f32(&x32, &mut y32).unwrap_err(),
-            "x",
-            Length::Exactly(6),
-            n,
-        );
+        ] {
+            assert_shape(err, "x", Length::Exactly(6), n);
+        }
         assert!(naive::predict(p.model(), &x).is_err());
     }
     assert!(y.iter().chain(&g).chain(&cov).all(|&v| v == SENTINEL));
@@ -86,45 +70,39 @@ fn wrong_output_length() {
     let mut p = Predictor::new(small());
     let x = [0.5; 6];
     let mut long = [SENTINEL; 3];
-    assert_shape(
-        p.predict(&x, &mut long).unwrap_err(),
-        "y",
-        Length::Exactly(2),
-        3,
-    );
-    assert_shape(
-        p.gate(&x, &mut long).unwrap_err(),
-        "g",
-        Length::Exactly(2),
-        3,
-    );
-    assert_shape(
-        p.predict_with_gate(&x, &mut [0.0; 2], &mut long)
-            .unwrap_err(),
-        "g",
-        Length::Exactly(2),
-        3,
-    );
-    assert_shape(
-        p.predict_with_gate(&x, &mut long, &mut [0.0; 2])
-            .unwrap_err(),
-        "y",
-        Length::Exactly(2),
-        3,
-    );
-    assert_shape(
-        p.predict_covariance(&x, &mut [0.0; 2], &mut long)
-            .unwrap_err(),
-        "cov",
-        Length::Exactly(4),
-        3,
-    );
-    assert_shape(
-        p.predict_f32(&[0.5f32; 6], &mut [0.0f32; 1]).unwrap_err(),
-        "y",
-        Length::Exactly(2),
-        1,
-    );
+    for (err, argument, expected, found) in [
+        (p.predict(&x, &mut long).unwrap_err(), "y", 2, 3),
+        (p.gate(&x, &mut long).unwrap_err(), "g", 2, 3),
+        (
+            p.predict_with_gate(&x, &mut [0.0; 2], &mut long)
+                .unwrap_err(),
+            "g",
+            2,
+            3,
+        ),
+        (
+            p.predict_with_gate(&x, &mut long, &mut [0.0; 2])
+                .unwrap_err(),
+            "y",
+            2,
+            3,
+        ),
+        (
+            p.predict_covariance(&x, &mut [0.0; 2], &mut long)
+                .unwrap_err(),
+            "cov",
+            4,
+            3,
+        ),
+        (
+            p.predict_f32(&[0.5f32; 6], &mut [0.0f32; 1]).unwrap_err(),
+            "y",
+            2,
+            1,
+        ),
+    ] {
+        assert_shape(err, argument, Length::Exactly(expected), found);
+    }
     assert!(long.iter().all(|&v| v == SENTINEL));
     // tlr predicts K probabilities.
     let mut p = Predictor::new(of_kind("tlr", false));

@@ -153,73 +153,75 @@ fn channel(parent: &Object<'_>, key: &str) -> Result<ChannelConfig, Error> {
     })
 }
 
-fn positive(key: &str, x: f64) -> Result<(), Error> {
-    if x.is_finite() && x > 0.0 {
+/// `Ok` when `ok`, else the error naming `key`, the `expected` range and `x`.
+fn require(ok: bool, key: &str, expected: impl FnOnce() -> String, x: f64) -> Result<(), Error> {
+    if ok {
         Ok(())
     } else {
-        Err(Error::config(key, "a finite number > 0", num(x)))
+        Err(Error::config(key, expected(), num(x)))
     }
+}
+
+fn positive(key: &str, x: f64) -> Result<(), Error> {
+    require(
+        x.is_finite() && x > 0.0,
+        key,
+        || "a finite number > 0".to_string(),
+        x,
+    )
 }
 
 /// `x` in [-MAX_MAGNITUDE, MAX_MAGNITUDE] (NaN is not).
 fn bounded(key: &str, x: f64) -> Result<(), Error> {
-    if (-MAX_MAGNITUDE..=MAX_MAGNITUDE).contains(&x) {
-        Ok(())
-    } else {
-        Err(Error::config(
-            key,
-            format!("a number in [-{0}, {0}]", num(MAX_MAGNITUDE)),
-            num(x),
-        ))
-    }
+    require(
+        (-MAX_MAGNITUDE..=MAX_MAGNITUDE).contains(&x),
+        key,
+        || format!("a number in [-{0}, {0}]", num(MAX_MAGNITUDE)),
+        x,
+    )
 }
 
 /// `x` in (0, MAX_MAGNITUDE].
 fn positive_bounded(key: &str, x: f64) -> Result<(), Error> {
-    if x > 0.0 && x <= MAX_MAGNITUDE {
-        Ok(())
-    } else {
-        Err(Error::config(
-            key,
-            format!("a number in (0, {}]", num(MAX_MAGNITUDE)),
-            num(x),
-        ))
-    }
+    require(
+        x > 0.0 && x <= MAX_MAGNITUDE,
+        key,
+        || format!("a number in (0, {}]", num(MAX_MAGNITUDE)),
+        x,
+    )
 }
 
 /// `cutoff_hz` in (0, rate_hz / 2), for a `rate_hz` already known to be positive.
 pub(crate) fn check_cutoff(key: &str, cutoff_hz: f64, rate_hz: f64) -> Result<(), Error> {
     let nyquist = rate_hz / 2.0;
-    if cutoff_hz.is_finite() && cutoff_hz > 0.0 && cutoff_hz < nyquist {
-        Ok(())
-    } else {
-        Err(Error::config(
-            key,
+    require(
+        cutoff_hz.is_finite() && cutoff_hz > 0.0 && cutoff_hz < nyquist,
+        key,
+        || {
             format!(
                 "a number in (0, rate_hz / 2) = (0, {}) (below the Nyquist frequency)",
                 num(nyquist)
-            ),
-            num(cutoff_hz),
-        ))
-    }
+            )
+        },
+        cutoff_hz,
+    )
 }
 
 /// `rate_hz` in [MIN_RATE_HZ, MAX_RATE_HZ]: a subnormal rate would make dt = 1 /
 /// rate_hz infinite and every posture NaN.
 pub(crate) fn check_rate(key: &str, rate_hz: f64) -> Result<(), Error> {
-    if (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
-        Ok(())
-    } else {
-        Err(Error::config(
-            key,
+    require(
+        (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz),
+        key,
+        || {
             format!(
                 "a number in [{}, {}] (Hz)",
                 num(MIN_RATE_HZ),
                 num(MAX_RATE_HZ)
-            ),
-            num(rate_hz),
-        ))
-    }
+            )
+        },
+        rate_hz,
+    )
 }
 
 fn check_channel(path: &str, c: &ChannelConfig) -> Result<(), Error> {

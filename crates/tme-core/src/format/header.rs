@@ -3,7 +3,7 @@
 
 use std::collections::HashMap;
 
-use super::messages::{invalid_meta, quote, too_large};
+use super::messages::{invalid_meta, meta_error, quote, too_large};
 use crate::error::{Error, FormatErrorKind as Kind};
 use crate::limits::{MAX_DENSE_ENTRIES, MAX_EXPERTS, MAX_INPUTS, MAX_MODES, MAX_OUTPUTS};
 use crate::parts::ModelKind;
@@ -60,25 +60,15 @@ fn read_count(m: &HashMap<String, String>, key: &str, cap: usize) -> Result<usiz
 pub(super) fn read_declared_model(m: &HashMap<String, String>) -> Result<DeclaredModel, Error> {
     let format = required(m, "format")?;
     if format != "tme" {
-        return Err(Error::format(
-            Kind::UnknownFormat,
-            Some("format".into()),
-            format!(
-                "metadata `format`: expected \"tme\", found {}",
-                quote(format)
-            ),
-        ));
+        return Err(meta_error(Kind::UnknownFormat, "format", "\"tme\"", format));
     }
     let version = required(m, "format_version")?;
     if version != "1" {
-        return Err(Error::format(
+        return Err(meta_error(
             Kind::UnsupportedVersion,
-            Some("format_version".into()),
-            format!(
-                "metadata `format_version`: expected \"1\" (the only version this reader \
-                 knows), found {}",
-                quote(version)
-            ),
+            "format_version",
+            "\"1\" (the only version this reader knows)",
+            version,
         ));
     }
     let model = required(m, "model")?;
@@ -87,13 +77,11 @@ pub(super) fn read_declared_model(m: &HashMap<String, String>) -> Result<Declare
         "trr" => ModelKind::Trr,
         "tlr" => ModelKind::Tlr,
         other => {
-            return Err(Error::format(
+            return Err(meta_error(
                 Kind::UnknownModelKind,
-                Some("model".into()),
-                format!(
-                    "metadata `model`: expected one of \"tme\", \"trr\", \"tlr\", found {}",
-                    quote(other)
-                ),
+                "model",
+                "one of \"tme\", \"trr\", \"tlr\"",
+                other,
             ))
         }
     };

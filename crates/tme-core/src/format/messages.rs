@@ -16,8 +16,13 @@ pub(super) fn quote(s: &str) -> String {
 
 /// An invalid metadata value.
 pub(super) fn invalid_meta(key: &str, expected: &str, found: &str) -> Error {
+    meta_error(Kind::InvalidMetadata, key, expected, found)
+}
+
+/// A metadata value refused with `kind`: the key, the expected and the found value.
+pub(super) fn meta_error(kind: Kind, key: &str, expected: &str, found: &str) -> Error {
     Error::format(
-        Kind::InvalidMetadata,
+        kind,
         Some(key.to_string()),
         format!(
             "metadata `{key}`: expected {expected}, found {}",
