@@ -6,6 +6,8 @@ from __future__ import annotations
 import os
 import re
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -73,16 +75,10 @@ def read_input(path: str, key: str, formats: str) -> np.ndarray:
         raise CliError(
             f"{path}: not a .npy or .npz file (it starts with {head[:6]!r}); {formats}"
         )
-    try:
+    with _read_errors(
+        path, key, "not a readable .npy file", "not a readable .npy or .npz file"
+    ):
         data = np.load(path, allow_pickle=False)
-    except ValueError as exc:
-        if "allow_pickle" in str(exc):
-            raise CliError(_pickled(path, key)) from None
-        raise CliError(
-            f"{path}: not a readable .npy file ({one_line(str(exc))})"
-        ) from None
-    except (OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise CliError(f"{path}: not a readable .npy or .npz file ({exc})") from None
     if isinstance(data, np.ndarray):
         return data
     with data:
@@ -90,16 +86,27 @@ def read_input(path: str, key: str, formats: str) -> np.ndarray:
             raise CliError(
                 f"{path}: expected an array named {key!r}, found {sorted(data.files)}"
             )
-        try:
-            return np.asarray(data[key])
-        except ValueError as exc:
-            if "allow_pickle" in str(exc):
-                raise CliError(_pickled(path, key)) from None
-            raise CliError(
-                f"{path}: array {key!r} is not readable ({one_line(str(exc))})"
-            ) from None
-        except (OSError, EOFError, zipfile.BadZipFile) as exc:
-            raise CliError(f"{path}: array {key!r} is not readable ({exc})") from None
+        unreadable = f"array {key!r} is not readable"
+        with _read_errors(path, key, unreadable, unreadable):
+            arr = np.asarray(data[key])
+    return arr
+
+
+@contextmanager
+def _read_errors(path: str, key: str, bad_value: str, bad_file: str) -> Iterator[None]:
+    """Turn the errors of reading an array into one-line :class:`CliError`.
+
+    A pickled array is refused for what it is; another ``ValueError`` is
+    ``bad_value``, an unreadable file or archive ``bad_file`` (with the reason).
+    """
+    try:
+        yield
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise CliError(_pickled(path, key)) from None
+        raise CliError(f"{path}: {bad_value} ({one_line(str(exc))})") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise CliError(f"{path}: {bad_file} ({exc})") from None
 
 
 def _pickled(path: str, key: str) -> str:

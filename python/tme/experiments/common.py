@@ -19,6 +19,7 @@ from ..files import write_atomic
 
 __all__ = [
     "Progress",
+    "check_methods",
     "choose_by_cv",
     "evenly_spaced",
     "iterate",
@@ -28,6 +29,7 @@ __all__ = [
     "recorded_warnings",
     "report_writer",
     "rmse",
+    "save_figure",
     "write_rows_csv",
 ]
 
@@ -35,6 +37,30 @@ T = TypeVar("T")
 
 #: A callback of the experiments, called with a one-line message after each step.
 Progress = Callable[[str], None]
+
+
+# ---------------------------------------------------------------------- settings
+
+
+def check_methods(methods: Iterable[str], known: Sequence[str]) -> tuple[str, ...]:
+    """``methods`` as a tuple, after checking they are distinct names of ``known``.
+
+    Examples
+    --------
+    >>> check_methods(["RR"], ("TME", "RR"))
+    ('RR',)
+    >>> check_methods(("RR", "RR"), ("TME", "RR"))
+    Traceback (most recent call last):
+    ...
+    ValueError: methods must be distinct names from ('TME', 'RR'); found ('RR', 'RR')
+    """
+    methods = tuple(methods)
+    unknown = [m for m in methods if m not in known]
+    if unknown or not methods or len(set(methods)) != len(methods):
+        raise ValueError(
+            f"methods must be distinct names from {known}; found {methods!r}"
+        )
+    return methods
 
 
 # ----------------------------------------------------------------------- numbers
@@ -309,3 +335,12 @@ def pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int) -> Path:
+    """Save the matplotlib figure ``fig`` to ``path`` at ``dpi``, close it, and
+    return the path."""
+    path = Path(path)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return path

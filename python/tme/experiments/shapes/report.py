@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..common import markdown_table, progress_lines, pyplot, write_rows_csv
+from ..common import markdown_table, progress_lines, pyplot, save_figure, write_rows_csv
 from .recovery import ShapesResult, run_shapes
 from .settings import ShapesSettings
 from .sweeps import SweepResult, run_sweeps
@@ -212,10 +212,7 @@ def plot_weights(
         f"noise {s.noise:g}, protocol {protocol}",
         fontsize=10,
     )
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 def plot_sweeps(
@@ -264,10 +261,7 @@ def plot_sweeps(
     fig.suptitle(
         f"2-D shapes {s.size} x {s.size}, protocol {s.sweep_protocol}", fontsize=10
     )
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 def reproduce(

@@ -4,6 +4,7 @@ times and models, the CSV of the trials, the plot of one trial, and ``tme teleop
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -15,6 +16,7 @@ from ..common import (
     progress_lines,
     pyplot,
     report_writer,
+    save_figure,
     write_rows_csv,
 )
 from .study import TeleopResult, TeleopSettings, run_teleop
@@ -44,6 +46,31 @@ def _tasks_in(result: TeleopResult) -> list[str]:
     return seen
 
 
+def _trials(
+    result: TeleopResult,
+    method: str | None = None,
+    task: str | None = None,
+    holding: bool | None = None,
+) -> list[TrialResult]:
+    """The trials of ``result`` (in order) of this method, task and assistance
+    (each when given)."""
+    return [
+        t
+        for t in result.trials
+        if (method is None or t.method == method)
+        and (task is None or t.task == task)
+        and (holding is None or t.holding is holding)
+    ]
+
+
+def _method_cells(
+    result: TeleopResult, cell: Callable[[list[TrialResult]], str], **where: Any
+) -> list[str]:
+    """``cell`` of the trials of each method (in table order) selected by ``where``
+    (see :func:`_trials`)."""
+    return [cell(_trials(result, m, **where)) for m in result.settings.methods]
+
+
 def table_success(result: TeleopResult) -> str:
     """Table III: successes / trials per task (object, location, assistance).
 
@@ -67,21 +94,14 @@ def table_success(result: TeleopResult) -> str:
     for name in _tasks_in(result):
         first = next(t for t in result.trials if t.task == name)
         label = next(o.label for o in OBJECTS if o.name == first.obj)
-        cells = [
-            cell([t for t in result.trials if t.task == name and t.method == m])
-            for m in methods
-        ]
+        cells = _method_cells(result, cell, task=name)
         holds = "yes" if first.holding else "no"
         rows.append([name, label, first.location, holds, *cells])
     for holding in (True, False):
-        cells = [
-            cell([t for t in result.trials if t.method == m and t.holding is holding])
-            for m in methods
-        ]
+        cells = _method_cells(result, cell, holding=holding)
         name = f"all, {'with' if holding else 'without'} assistance"
         rows.append([name, "", "", "", *cells])
-    cells = [cell([t for t in result.trials if t.method == m]) for m in methods]
-    rows.append(["**all**", "", "", "", *cells])
+    rows.append(["**all**", "", "", "", *_method_cells(result, cell)])
     header = ["task", "object", "location", "holding assistance", *methods]
     return markdown_table(header, rows)
 
@@ -91,9 +111,7 @@ def failure_counts(result: TeleopResult) -> list[dict[str, Any]]:
     rows = []
     for m in result.settings.methods:
         for holding in (True, False):
-            trials = [
-                t for t in result.trials if t.method == m and t.holding is holding
-            ]
+            trials = _trials(result, m, holding=holding)
             if not trials:
                 continue
             row: dict[str, Any] = {
@@ -157,13 +175,8 @@ def table_times(result: TeleopResult) -> str:
         return f"{times.mean():.1f} +- {times.std():.1f} (n={times.size})"
 
     for name in _tasks_in(result):
-        cells = [
-            cell([t for t in result.trials if t.task == name and t.method == m])
-            for m in methods
-        ]
-        rows.append([name, *cells])
-    cells = [cell([t for t in result.trials if t.method == m]) for m in methods]
-    rows.append(["**all**", *cells])
+        rows.append([name, *_method_cells(result, cell, task=name)])
+    rows.append(["**all**", *_method_cells(result, cell)])
     return markdown_table(["task", *methods], rows)
 
 
@@ -172,9 +185,7 @@ def table_training(result: TeleopResult) -> str:
     trained = [m for m in result.settings.methods if m != "oracle"]
     rows: list[list[str]] = []
     for m in result.settings.methods:
-        dec = np.array(
-            [t.decoding_rmse for t in result.trials if t.method == m], dtype=float
-        )
+        dec = np.array([t.decoding_rmse for t in _trials(result, m)], dtype=float)
         dec_s = f"{np.nanmean(dec):.3f}" if np.isfinite(dec).any() else "-"
         if m not in trained:
             rows.append([m, "-", "-", "true activations", dec_s, "-"])
@@ -380,10 +391,7 @@ def plot_trial(
             ax.set_ylabel("hand posture\n(0 open, 1 closed)", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=90)
 
 
 def reproduce(

@@ -21,7 +21,14 @@ from ...datasets.tmg import (
     simulate_recording,
 )
 from ...validation import check_int
-from ..common import Progress, choose_by_cv, evenly_spaced, recorded_warnings, rmse
+from ..common import (
+    Progress,
+    check_methods,
+    choose_by_cv,
+    evenly_spaced,
+    recorded_warnings,
+    rmse,
+)
 from .participant import ParticipantSettings, ScriptedParticipant
 from .trial import (
     OracleController,
@@ -121,13 +128,7 @@ class TeleopSettings:
             object.__setattr__(self, name, value)  # frozen: set once, here
 
         put("n_participants", check_int("n_participants", self.n_participants, 1))
-        methods = tuple(self.methods)
-        unknown = [m for m in methods if m not in METHODS]
-        if unknown or not methods or len(set(methods)) != len(methods):
-            raise ValueError(
-                f"methods must be distinct names from {METHODS}; found {methods!r}"
-            )
-        put("methods", methods)
+        put("methods", check_methods(self.methods, METHODS))
         for name in ("rate_hz", "task_s"):
             value = getattr(self, name)
             if not (

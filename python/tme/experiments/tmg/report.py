@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...datasets.tmg import MOVEMENTS, N_REPETITIONS, TMGParameters
-from ..common import markdown_table, progress_lines, pyplot, write_rows_csv
+from ..common import markdown_table, progress_lines, pyplot, save_figure, write_rows_csv
 from .settings import TmgSettings
 from .study import TmgResult, run_tmg
 
@@ -68,7 +68,7 @@ def table_rmse(result: TmgResult) -> str:
     n = len({f.participant for f in result.fits})
     rows = []
     for m in result.settings.methods:
-        fits = [f for f in result.fits if f.method == m]
+        fits = result.fits_of(m)
         chosen = sorted({json.dumps(f.hyperparameters) for f in fits})
         hp = "; ".join(chosen) if m != "GP" else "optimised (marginal likelihood)"
         rows.append([m, _mean_std(result.rmse(m)), wins[m], n, hp.replace("|", "/")])
@@ -91,7 +91,7 @@ def table_times(result: TmgResult) -> str:
     """
     rows = []
     for m in result.settings.methods:
-        fits = [f for f in result.fits if f.method == m]
+        fits = result.fits_of(m)
         train = np.array([f.train_time for f in fits])
         test = np.array([f.test_time_ms for f in fits])
         how = (
@@ -275,10 +275,7 @@ def plot_predictions(
     axes[0].legend(fontsize=7, ncol=len(shown) + 1, loc="upper right")
     axes[-1].set_xlabel("time over the test stream (s, transitions concatenated)")
     fig.suptitle("Tactile myography, participant 0: true vs predicted", fontsize=10)
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=100)
 
 
 def reproduce(

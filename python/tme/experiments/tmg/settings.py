@@ -9,6 +9,7 @@ from typing import Any
 
 from ...datasets.tmg import TMGParameters
 from ...validation import check_int
+from ..common import check_methods
 
 __all__ = ["METHODS", "QUICK", "TmgSettings", "parameters_from_json"]
 
@@ -84,13 +85,7 @@ class TmgSettings:
         def put(name: str, value: Any) -> None:
             object.__setattr__(self, name, value)  # frozen: set once, here
 
-        methods = tuple(self.methods)
-        unknown = [m for m in methods if m not in METHODS]
-        if unknown or not methods or len(set(methods)) != len(methods):
-            raise ValueError(
-                f"methods must be distinct names from {METHODS}; found {methods!r}"
-            )
-        put("methods", methods)
+        put("methods", check_methods(self.methods, METHODS))
         put("n_participants", check_int("n_participants", self.n_participants, 1))
         put("cv_folds", check_int("cv_folds", self.cv_folds, 2))
         put("max_train_gp", check_int("max_train_gp", self.max_train_gp, 1))
@@ -103,7 +98,7 @@ class TmgSettings:
             "TME": ("tme_ranks", tuple((int(g), int(e)) for g, e in self.tme_ranks)),
         }
         for method, (name, grid) in grids.items():
-            if method in methods and not grid:
+            if method in self.methods and not grid:
                 raise ValueError(f"the candidate grid of {method} is empty")
             put(name, grid)
         if self.parameters is None:  # accepted for "the defaults"

@@ -99,9 +99,13 @@ class TmgResult:
     participant_times: list[float] = field(default_factory=list)
     total_time: float = 0.0
 
+    def fits_of(self, method: str) -> list[MethodFit]:
+        """The fits of a method, one per participant (in participant order)."""
+        return [f for f in self.fits if f.method == method]
+
     def rmse(self, method: str) -> NDArray[np.float64]:
         """Test RMSE of a method, one per participant (in participant order)."""
-        return np.array([f.rmse for f in self.fits if f.method == method])
+        return np.array([f.rmse for f in self.fits_of(method)])
 
     def wins(self) -> dict[str, int]:
         """Participants on which each method has the lowest test RMSE."""
