@@ -220,3 +220,9 @@ def test_check_output_path_refuses_an_input(tmp_path, monkeypatch):
         check_output_path("new.npy", inputs=["./new.npy"])
     check_output_path("other.tme", inputs=[str(data)])
     assert data.read_bytes() == b"precious"
+
+
+def test_output_path_errors_are_path_errors(tmp_path):
+    # One family for every path tme refuses, input or output: except tme.PathError.
+    with pytest.raises(tme.PathError):
+        check_output_path("")

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import TensorMixtureOfExperts, TensorRidge
 from .datasets.tmg import MOVEMENTS, simulate_participant, train_test_split
-from .experiments.common import iterate, pyplot, report_writer, rmse
+from .experiments.common import iterate, pyplot, report_writer, rmse, save_figure
 
 __all__ = ["plot_latency", "run_demo"]
 
@@ -145,7 +145,7 @@ def _plot(
     try:
         plt = pyplot()
     except ImportError:
-        write('no plots: matplotlib is not installed (pip install "tme[plots]")')
+        write('no plots: matplotlib is not installed (pip install "tme[experiments]")')
         return []
     t = np.arange(len(first["Y_test"])) / first["rate"]
     fig, axes = plt.subplots(len(MOVEMENTS), 1, figsize=(10, 11), sharex=True)
@@ -160,8 +160,7 @@ def _plot(
     fig.suptitle("participant 0: activations on the transitions")
     fig.tight_layout()
     activations = folder / "activations.png"
-    fig.savefig(activations, dpi=90)
-    plt.close(fig)
+    save_figure(fig, activations, 90)
     hist = plot_latency(latency, folder / "latency.png", plt)
     write(f"plots: {activations.name}, {hist.name}")
     return [activations, hist]
@@ -216,6 +215,4 @@ def plot_latency(latency_ns: np.ndarray, path: Path, plt: Any) -> Path:
     )
     ax.legend(fontsize=8, loc="upper center")  # the bulk is left, the max right
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, 90)

@@ -15,15 +15,15 @@ import stat
 from collections.abc import Iterable
 from pathlib import Path
 
-from .exceptions import TmeError
+from .exceptions import PathError
 
 __all__ = ["OutputPathError", "check_output_path", "file_kind", "write_atomic"]
 
 PathLike = str | os.PathLike
 
 
-class OutputPathError(TmeError, OSError):
-    """An output path tme cannot or will not write.
+class OutputPathError(PathError):
+    """An output path tme cannot or will not write (a :class:`tme.PathError`).
 
     For instance a missing or read-only folder, an empty name, a device, FIFO or
     folder where a file should go, or one of the command's own inputs. The message

@@ -191,54 +191,54 @@ impl Model {
 ///
 /// Seen as a matrix of shape (P / I_last, I_last), the tensor is K F^T: K (P / I_last x
 /// R) holds the Khatri-Rao products of the first D - 1 modes' vectors, one column per
-/// rank-one term, F (I_last x R) the last mode's. So folding is one GEMM after building
-/// K, instead of R passes over P entries. `prefix` and `next` are scratch space.
-fn fold_tensor(
-    factors: &CpFactors,
-    t: usize,
-    dense: &mut [f64],
-    prefix: &mut Vec<f64>,
-    next: &mut Vec<f64>,
-) {
+/// rank-one term, F (I_last x R) the last mode's. So folding is a GEMM, instead of R
+/// passes over P entries. K is built and multiplied a block of rows at a time, so that
+/// `scratch` never holds more than about P values: a whole K would be R P / I_last
+/// values, gigabytes for a small hostile file with a trailing mode of 1.
+fn fold_tensor(factors: &CpFactors, t: usize, dense: &mut [f64], scratch: &mut Vec<f64>) {
     let rank = factors.rank();
     let shape = factors.input_shape();
     let (last_mode, last) = (shape.len() - 1, shape[shape.len() - 1]);
     let rows = dense.len() / last;
-    // prefix: row-major (rows_so_far x rank), row i, column r = product of the first
-    // modes' entries of term r at the multi-index i.
-    prefix.clear();
-    prefix.resize(rank, 1.0);
-    let mut rows_so_far = 1;
-    for (d, &dim) in shape[..last_mode].iter().enumerate() {
-        // The (rank x dim) block of tensor t in factor d, as stored.
-        let block = factors
+    // The (rank x I_d) block of tensor t in factor d, as stored.
+    let block = |d: usize| {
+        let dim = shape[d];
+        factors
             .factor(d)
             .and_then(|f| f.get(t * rank * dim..(t + 1) * rank * dim))
-            .unwrap_or(&[]);
-        next.clear();
-        next.resize(rows_so_far * dim * rank, 0.0);
-        for (i, row) in prefix.chunks_exact(rank).enumerate() {
-            for j in 0..dim {
-                let out = &mut next[(i * dim + j) * rank..(i * dim + j + 1) * rank];
-                for (r, (o, &p)) in out.iter_mut().zip(row).enumerate() {
-                    *o = p * block.get(r * dim + j).copied().unwrap_or(0.0);
+            .unwrap_or(&[])
+    };
+    let f = block(last_mode);
+    let rhs = MatRef::from_row_major_slice(f, rank, last);
+    let block_rows = (dense.len() / rank).clamp(1, rows);
+    scratch.clear();
+    scratch.resize(block_rows * rank, 0.0);
+    let mut digits = [0usize; crate::limits::MAX_MODES];
+    let mut start = 0;
+    while start < rows {
+        let n = block_rows.min(rows - start);
+        for (i, row) in scratch[..n * rank].chunks_exact_mut(rank).enumerate() {
+            // The multi-index of K's row start + i over the first D - 1 modes (C order).
+            let mut rest = start + i;
+            for d in (0..last_mode).rev() {
+                digits[d] = rest % shape[d];
+                rest /= shape[d];
+            }
+            row.fill(1.0);
+            for (d, &j) in digits[..last_mode].iter().enumerate() {
+                let (factor, dim) = (block(d), shape[d]);
+                for (r, k) in row.iter_mut().enumerate() {
+                    *k *= factor.get(r * dim + j).copied().unwrap_or(0.0);
                 }
             }
         }
-        std::mem::swap(prefix, next);
-        rows_so_far *= dim;
+        let lhs = MatRef::from_row_major_slice(&scratch[..n * rank], n, rank);
+        let dst =
+            MatMut::from_row_major_slice_mut(&mut dense[start * last..(start + n) * last], n, last);
+        // Loading runs once, before any real-time work: one thread, as everywhere in the core.
+        matmul(dst, Accum::Replace, lhs, rhs, 1.0, Par::Seq);
+        start += n;
     }
-    debug_assert_eq!(rows_so_far, rows);
-    // F^T as stored: the (rank x I_last) block of tensor t of the last factor.
-    let f = factors
-        .factor(last_mode)
-        .and_then(|f| f.get(t * rank * last..(t + 1) * rank * last))
-        .unwrap_or(&[]);
-    let lhs = MatRef::from_row_major_slice(prefix, rows, rank);
-    let rhs = MatRef::from_row_major_slice(f, rank, last);
-    let dst = MatMut::from_row_major_slice_mut(dense, rows, last);
-    // Loading runs once, before any real-time work: one thread, as everywhere in the core.
-    matmul(dst, Accum::Replace, lhs, rhs, 1.0, Par::Seq);
 }
 
 /// Folds all CP tensors into the dense matrix, and the centering into the bias.
@@ -252,11 +252,11 @@ fn fold(parsed: &ModelFile) -> Dense {
     let stride_f32 = round_up(n_columns, LANES_F32);
     let mut weights = AlignedBuf::<f64>::zeroed(p * stride);
     let mut file_bias = vec![0.0; n_columns];
-    let (mut dense, mut prefix, mut next) = (vec![0.0; p], Vec::new(), Vec::new());
+    let (mut dense, mut scratch) = (vec![0.0; p], Vec::new());
     let w = weights.as_mut_slice();
     let mut col = 0;
     let mut put = |factors: &CpFactors, t: usize, col: usize, w: &mut [f64]| {
-        fold_tensor(factors, t, &mut dense, &mut prefix, &mut next);
+        fold_tensor(factors, t, &mut dense, &mut scratch);
         for (row, &v) in w.chunks_exact_mut(stride).zip(&dense) {
             row[col] = v;
         }
@@ -319,10 +319,33 @@ mod tests {
         let f1 = vec![1.0, 10.0, 100.0, /* r=1 */ 3.0, 0.0, -2.0];
         let cp = CpFactors::new(1, 2, vec![2, 3], vec![f0, f1]);
         let mut w = vec![f64::NAN; 6];
-        let (mut a, mut b) = (Vec::new(), Vec::new());
-        fold_tensor(&cp, 0, &mut w, &mut a, &mut b);
+        fold_tensor(&cp, 0, &mut w, &mut Vec::new());
         // W[i, j] = 1*[1,10,100][j] * [1,2][i] + [-1,0.5][i] * [3,0,-2][j]
         let expected = [1.0 - 3.0, 10.0, 100.0 + 2.0, 2.0 + 1.5, 20.0, 200.0 - 1.0];
         assert_eq!(w, expected);
+    }
+
+    #[test]
+    fn fold_tensor_in_several_row_blocks_equals_the_kronecker_sum() {
+        // Shape [4, 3, 1], rank 3: P = 12, so K (12 x 3) is built in blocks of 4 rows.
+        let shape = vec![4, 3, 1];
+        let f: Vec<Vec<f64>> = shape
+            .iter()
+            .enumerate()
+            .map(|(d, &dim)| (0..3 * dim).map(|i| (i as f64) * 0.5 - d as f64).collect())
+            .collect();
+        let cp = CpFactors::new(1, 3, shape.clone(), f.clone());
+        let mut w = vec![f64::NAN; 12];
+        fold_tensor(&cp, 0, &mut w, &mut Vec::new());
+        for (p, &got) in w.iter().enumerate() {
+            let (i, j) = (p / 3, p % 3);
+            let expected: f64 = (0..3)
+                .map(|r| f[0][r * 4 + i] * f[1][r * 3 + j] * f[2][r])
+                .sum();
+            assert!(
+                (got - expected).abs() <= 1e-12 * expected.abs().max(1.0),
+                "{p}"
+            );
+        }
     }
 }

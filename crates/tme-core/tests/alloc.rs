@@ -148,6 +148,32 @@ fn hostile_dimensions_do_not_allocate_much() {
     drop(model);
 }
 
+/// Folding a tensor whose last mode is small builds its Khatri-Rao rows in blocks: a
+/// small file (a trr of [256, 256, 1], rank 64) must not make loading hold rank x P
+/// values (33 MB here, gigabytes for [4096, 4096, 1]), only a few copies of P.
+#[test]
+fn folding_a_small_last_mode_stays_near_p_values() {
+    let spec = Spec {
+        kind: "trr",
+        input_shape: vec![256, 256, 1],
+        n_experts: 1,
+        n_outputs: 1,
+        expert_ranks: vec![64],
+        ..Spec::small_tme()
+    };
+    let bytes = model_file(&spec).to_bytes();
+    let p = 256 * 256;
+    PEAK.with(|c| c.set(LIVE.with(Cell::get)));
+    let start = LIVE.with(Cell::get);
+    let model = Model::from_bytes(&bytes).unwrap();
+    let peak = PEAK.with(Cell::get) - start;
+    // The parsed factors (under 0.3 MB), the folded weights in f64 and f32 with their
+    // padding (8 + 8 values per row at most), one dense tensor and the block scratch
+    // (P values each): well under 32 P f64 values, against 64 P for a whole K.
+    assert!(peak < 32 * 8 * p, "loading peaked at {peak} bytes");
+    drop(model);
+}
+
 /// Every path of `Controller::step` (valid frames, wrong lengths, NaN/Inf, a failed
 /// prediction with the filter off and, with it on, after the filter accepted the frame,
 /// a failed filter step) and of `LowPass::step` and `CommandMapper::step`, many times

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..exceptions import ModelFormatError
 from ..files import file_kind
+from ..io import limits
 from .parsing import CliError, one_line
 
 __all__ = [
@@ -164,7 +165,15 @@ def read_model_bytes(path: str) -> bytes:
                 f"{path} is not a tme model file (it is a NumPy {what}; the model "
                 "files are what tme fit -o writes)"
             )
+    # Refused by its size before it is read, as the core's reader does.
+    cap = int(limits()["max_file_bytes"])
     try:
+        size = os.stat(path).st_size
+        if size > cap:
+            raise CliError(
+                f"{path} is not a valid tme model file (file size: expected at most "
+                f"{cap} bytes, found {size})"
+            )
         return Path(path).read_bytes()
     except OSError as exc:
         raise CliError(f"{path}: cannot be read ({exc.strerror})") from None

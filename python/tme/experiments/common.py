@@ -328,7 +328,7 @@ def pyplot() -> Any:
         import matplotlib
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError(
-            "the figures need matplotlib: pip install 'tme[plots]' "
+            "the figures need matplotlib: pip install 'tme[experiments]' "
             "(or pip install matplotlib)"
         ) from exc
     matplotlib.use("Agg")
@@ -341,6 +341,9 @@ def save_figure(fig: Any, path: str | Path, dpi: int) -> Path:
     """Save the matplotlib figure ``fig`` to ``path`` at ``dpi``, close it, and
     return the path."""
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    # Rendered in memory, then written atomically: an interrupted run leaves the old
+    # figure or none, never a truncated one.
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=dpi, format=path.suffix.lstrip(".") or "png")
     pyplot().close(fig)
-    return path
+    return write_atomic(path, buffer.getvalue())
