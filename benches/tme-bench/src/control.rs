@@ -12,7 +12,7 @@ use tme_core::{Model, Predictor};
 
 use crate::args::{ControlArgs, Source, SynthSpec};
 use crate::measure::{self, Latency};
-use crate::{alloc_count, machine, ModelInfo};
+use crate::{alloc_count, Run};
 use tme_testkit::Rng;
 
 /// The synthetic model when no `--model` is given: the tactile size.
@@ -180,11 +180,7 @@ pub struct Paced {
 }
 
 pub struct ControlResults {
-    pub command: Vec<String>,
-    pub machine: machine::Machine,
-    pub kernel: &'static str,
-    pub model: Arc<Model>,
-    pub info: ModelInfo,
+    pub run: Run,
     pub config_origin: String,
     pub config: ControlConfig,
     pub frames_origin: String,
@@ -363,11 +359,7 @@ pub fn run(args: &ControlArgs, command: Vec<String>) -> Result<ControlResults, S
         None
     };
     Ok(ControlResults {
-        command,
-        machine: machine::detect(),
-        kernel,
-        model,
-        info,
+        run: Run::new(command, kernel, model, info),
         config_origin,
         config,
         frames_origin,

@@ -28,36 +28,22 @@ fn config_summary(c: &ControlConfig) -> String {
 }
 
 pub fn text(r: &ControlResults) -> String {
-    let mut o = String::new();
+    let mut o = report::opening("tme-bench control", &r.run);
     let mut line = |s: String| {
         o.push_str(&s);
         o.push('\n');
     };
-    let m = &r.model;
-    line(format!(
-        "tme-bench control (tme-core {})",
-        tme_core::version()
-    ));
-    line(format!("command:  {}", report::command_line(&r.command)));
-    line(format!(
-        "          (= {})",
-        report::cargo_equivalent(&r.command)
-    ));
+    let m = &r.run.model;
     line(format!(
         "machine:  {}; {} logical CPUs in /proc/cpuinfo, {} available to this process; kernel {}",
-        r.machine.cpu, r.machine.logical_cpus, r.machine.available, r.kernel
+        r.run.machine.cpu, r.run.machine.logical_cpus, r.run.machine.available, r.run.kernel
     ));
     if cfg!(debug_assertions) {
         line("build:    DEBUG build: figures are meaningless, use --release".to_string());
     }
     line(format!(
-        "model:    {} from {}: input {:?} (P = {}), K = {}, D_out = {}, folded {} x {}",
-        m.kind(),
-        r.info.origin,
-        m.input_shape(),
-        m.n_inputs(),
-        m.n_experts(),
-        m.n_outputs(),
+        "{}, folded {} x {}",
+        report::model_summary(&r.run),
         m.n_inputs(),
         m.n_columns()
     ));
@@ -160,7 +146,7 @@ pub fn text(r: &ControlResults) -> String {
 }
 
 pub fn json(r: &ControlResults) -> String {
-    let m = &r.model;
+    let m = &r.run.model;
     let paced = match &r.paced {
         Some(p) => json!({
             "rate_hz": p.rate_hz,
@@ -177,16 +163,16 @@ pub fn json(r: &ControlResults) -> String {
     };
     let doc = json!({
         "tme_core_version": tme_core::version(),
-        "command": r.command,
+        "command": r.run.command,
         "debug_build": cfg!(debug_assertions),
         "machine": {
-            "cpu": r.machine.cpu,
-            "logical_cpus": r.machine.logical_cpus,
-            "available_parallelism": r.machine.available,
-            "kernel": r.kernel,
+            "cpu": r.run.machine.cpu,
+            "logical_cpus": r.run.machine.logical_cpus,
+            "available_parallelism": r.run.machine.available,
+            "kernel": r.run.kernel,
         },
         "model": {
-            "origin": r.info.origin,
+            "origin": r.run.info.origin,
             "kind": m.kind().as_str(),
             "input_shape": m.input_shape(),
             "n_experts": m.n_experts(),

@@ -51,6 +51,33 @@ pub struct ModelInfo {
     pub load_seconds: f64,
 }
 
+/// What both benchmarks report first: the command, where it ran, and on which model.
+pub struct Run {
+    pub command: Vec<String>,
+    pub machine: machine::Machine,
+    pub kernel: &'static str,
+    pub model: Arc<Model>,
+    pub info: ModelInfo,
+}
+
+impl Run {
+    /// A run of `command` on `model`, on this machine (detected now).
+    pub fn new(
+        command: Vec<String>,
+        kernel: &'static str,
+        model: Arc<Model>,
+        info: ModelInfo,
+    ) -> Run {
+        Run {
+            command,
+            machine: machine::detect(),
+            kernel,
+            model,
+            info,
+        }
+    }
+}
+
 /// One row of the latency table.
 pub struct LatencyRow {
     pub name: &'static str,
@@ -84,11 +111,7 @@ pub struct GemmRow {
 }
 
 pub struct Results {
-    pub command: Vec<String>,
-    pub machine: machine::Machine,
-    pub kernel: &'static str,
-    pub model: Arc<Model>,
-    pub info: ModelInfo,
+    pub run: Run,
     pub seed: u64,
     pub n_samples: usize,
     pub timer: Latency,
@@ -230,31 +253,25 @@ fn bench(args: &Args, command: Vec<String>) -> Result<Results, String> {
         move |e: tme_core::Error| format!("{what} failed on a random sample: {e}")
     };
 
+    // The row of a measurement that must work: a failure of `what` ends the run.
+    let row = |name, what, flops, r: Result<Latency, tme_core::Error>| {
+        r.map(|latency| LatencyRow::measured(name, flops, latency))
+            .map_err(err(what))
+    };
+
     let timer = measure::timer_overhead(calls);
     let mut latency = Vec::new();
     let mv = 2.0 * (p * c) as f64;
     let r = measure::latency(calls, &xs, p, |x| predictor.predict(x, &mut y));
-    latency.push(LatencyRow::measured(
-        "predict (f64)",
-        mv,
-        r.map_err(err("predict"))?,
-    ));
+    latency.push(row("predict (f64)", "predict", mv, r)?);
     let r = measure::latency(calls, &xs32, p, |x| predictor.predict_f32(x, &mut y32));
-    latency.push(LatencyRow::measured(
-        "predict_f32",
-        mv,
-        r.map_err(err("predict_f32"))?,
-    ));
+    latency.push(row("predict_f32", "predict_f32", mv, r)?);
     let gate_flops = match model.kind() {
         ModelKind::Trr => 0.0,
         _ => 2.0 * (p * k) as f64,
     };
     let r = measure::latency(calls, &xs, p, |x| predictor.gate(x, &mut g));
-    latency.push(LatencyRow::measured(
-        "gate",
-        gate_flops,
-        r.map_err(err("gate"))?,
-    ));
+    latency.push(row("gate", "gate", gate_flops, r)?);
     let result = if model.has_predictive_covariance() {
         let r = measure::latency(calls, &xs, p, |x| {
             predictor.predict_covariance(x, &mut y, &mut cov)
@@ -333,12 +350,8 @@ fn bench(args: &Args, command: Vec<String>) -> Result<Results, String> {
     });
 
     Ok(Results {
-        command,
-        machine: machine::detect(),
-        kernel,
+        run: Run::new(command, kernel, model, info),
         batch_flops: mv,
-        model,
-        info,
         seed: args.seed,
         n_samples,
         timer,

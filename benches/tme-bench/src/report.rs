@@ -3,7 +3,7 @@
 use serde_json::{json, Value};
 
 use crate::measure::{warmup_calls, Latency, Repeated};
-use crate::{GemmRow, Results, CORE_CHUNK_ROWS, SQUARE_GEMM};
+use crate::{GemmRow, Results, Run, CORE_CHUNK_ROWS, SQUARE_GEMM};
 
 /// Quotes an argument for a POSIX shell when it needs it.
 fn shell_quote(arg: &str) -> String {
@@ -44,7 +44,7 @@ fn gemm_rate(g: &GemmRow) -> f64 {
 }
 
 fn ranks(r: &Results) -> String {
-    let ranks = r.model.expert_ranks();
+    let ranks = r.run.model.expert_ranks();
     match ranks.first() {
         None => "none".to_string(),
         Some(&first) if ranks.iter().all(|&x| x == first) => {
@@ -55,7 +55,7 @@ fn ranks(r: &Results) -> String {
 }
 
 fn columns_formula(r: &Results) -> &'static str {
-    match r.model.kind() {
+    match r.run.model.kind() {
         tme_core::ModelKind::Tme => "C = K + K*D_out",
         tme_core::ModelKind::Trr => "C = D_out",
         tme_core::ModelKind::Tlr => "C = K",
@@ -71,53 +71,76 @@ fn pct(x: f64) -> String {
     format!("{:.1} %", 100.0 * x)
 }
 
+/// The first lines of both text reports: the title with tme-core's version, then the
+/// command as given and as a cargo command.
+pub fn opening(title: &str, run: &Run) -> String {
+    format!(
+        "{title} (tme-core {})\ncommand:  {}\n          (= {})\n",
+        tme_core::version(),
+        command_line(&run.command),
+        cargo_equivalent(&run.command)
+    )
+}
+
+/// The start of the `model:` line of both text reports: kind, origin and sizes.
+pub fn model_summary(run: &Run) -> String {
+    let m = &run.model;
+    format!(
+        "model:    {} from {}: input {:?} (P = {}), K = {}, D_out = {}",
+        m.kind(),
+        run.info.origin,
+        m.input_shape(),
+        m.n_inputs(),
+        m.n_experts(),
+        m.n_outputs()
+    )
+}
+
 /// The text report.
 pub fn text(r: &Results) -> String {
-    let mut o = String::new();
+    let mut o = opening("tme-bench", &r.run);
     let mut line = |s: String| {
         o.push_str(&s);
         o.push('\n');
     };
-    let m = &r.model;
+    let m = &r.run.model;
     let (p, c, k) = (m.n_inputs(), m.n_columns(), m.n_experts());
     let peak = gemm_rate(&r.gemm_square);
 
-    line(format!("tme-bench (tme-core {})", tme_core::version()));
-    line(format!("command:  {}", command_line(&r.command)));
-    line(format!("          (= {})", cargo_equivalent(&r.command)));
     line(format!(
         "machine:  {}; {} logical CPUs in /proc/cpuinfo, {} available to this process; flags: {}",
-        r.machine.cpu,
-        r.machine.logical_cpus,
-        r.machine.available,
-        if r.machine.flags.is_empty() {
+        r.run.machine.cpu,
+        r.run.machine.logical_cpus,
+        r.run.machine.available,
+        if r.run.machine.flags.is_empty() {
             "none of avx2/fma/avx512f".to_string()
         } else {
-            r.machine.flags.join(" ")
+            r.run.machine.flags.join(" ")
         }
     ));
     line(format!(
         "kernel:   {} (Predictor::kernel(), chosen by tme-core at run time); everything below runs on one thread",
-        r.kernel
+        r.run.kernel
     ));
     if cfg!(debug_assertions) {
         line("build:    DEBUG build: figures are meaningless, use --release".to_string());
     }
     line(format!(
-        "model:    {} from {}: input {:?} (P = {p}), K = {k}, D_out = {}, gate rank {}, expert ranks {}{}",
-        m.kind(),
-        r.info.origin,
-        m.input_shape(),
-        m.n_outputs(),
+        "{}, gate rank {}, expert ranks {}{}",
+        model_summary(&r.run),
         m.gate_rank().map_or("none".to_string(), |g| g.to_string()),
         ranks(r),
-        if m.input_mean().is_some() { ", input.mean" } else { "" },
+        if m.input_mean().is_some() {
+            ", input.mean"
+        } else {
+            ""
+        },
     ));
     line(format!(
         "          folded weights P x C = {p} x {c} ({}); file {} bytes, loaded in {:.2} ms",
         columns_formula(r),
-        r.info.file_bytes,
-        r.info.load_seconds * 1e3
+        r.run.info.file_bytes,
+        r.run.info.load_seconds * 1e3
     ));
 
     line(String::new());
@@ -290,7 +313,7 @@ fn gemm_json(g: &GemmRow) -> Value {
 
 /// The JSON document (same figures as the text report).
 pub fn json(r: &Results) -> String {
-    let m = &r.model;
+    let m = &r.run.model;
     let peak = gemm_rate(&r.gemm_square);
     let latency: Vec<Value> = r
         .latency
@@ -339,18 +362,18 @@ pub fn json(r: &Results) -> String {
     };
     let doc = json!({
         "tme_core_version": tme_core::version(),
-        "command": command_line(&r.command),
-        "cargo_command": cargo_equivalent(&r.command),
+        "command": command_line(&r.run.command),
+        "cargo_command": cargo_equivalent(&r.run.command),
         "debug_build": cfg!(debug_assertions),
         "machine": {
-            "cpu": r.machine.cpu,
-            "logical_cpus": r.machine.logical_cpus,
-            "available_parallelism": r.machine.available,
-            "flags": r.machine.flags,
-            "kernel": r.kernel,
+            "cpu": r.run.machine.cpu,
+            "logical_cpus": r.run.machine.logical_cpus,
+            "available_parallelism": r.run.machine.available,
+            "flags": r.run.machine.flags,
+            "kernel": r.run.kernel,
         },
         "model": {
-            "origin": r.info.origin,
+            "origin": r.run.info.origin,
             "kind": m.kind().as_str(),
             "input_shape": m.input_shape(),
             "n_inputs": m.n_inputs(),
@@ -359,8 +382,8 @@ pub fn json(r: &Results) -> String {
             "n_columns": m.n_columns(),
             "gate_rank": m.gate_rank(),
             "expert_ranks": m.expert_ranks(),
-            "file_bytes": r.info.file_bytes,
-            "load_seconds": r.info.load_seconds,
+            "file_bytes": r.run.info.file_bytes,
+            "load_seconds": r.run.info.load_seconds,
             "seed": r.seed,
         },
         "latency": {

@@ -219,75 +219,70 @@ macro_rules! gemv_body {
     }};
 }
 
-fn gemv_f64_portable(w: &[f64], stride: usize, cols: usize, x: &[f64], out: &mut [f64]) {
-    gemv_body!(f64, false, MAX_BLOCK_PORTABLE_F64, LANES_F64, w, stride, cols, x, out,
-        [4 => 4, 8 => 2, 12 => 2, 16 => 1, 20 => 1, 24 => 1]);
+/// A kernel entry point `$name` for `$t` and its two builds of `gemv_body!`, each with
+/// its own block widths (`W => R` as in [`block`]): the portable one, and the AVX2+FMA
+/// one taken where `kernel` asks for it and the CPU has it.
+macro_rules! gemv_kernel {
+    ($(#[$doc:meta])* $name:ident, $t:ty, $lane:expr,
+     $portable:ident: $portable_max:expr, [$($pn:literal => $pr:literal),*],
+     $avx2:ident: $avx2_max:expr, [$($an:literal => $ar:literal),*]) => {
+        fn $portable(w: &[$t], stride: usize, cols: usize, x: &[$t], out: &mut [$t]) {
+            gemv_body!($t, false, $portable_max, $lane, w, stride, cols, x, out,
+                [$($pn => $pr),*]);
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        fn $avx2(w: &[$t], stride: usize, cols: usize, x: &[$t], out: &mut [$t]) {
+            gemv_body!($t, true, $avx2_max, $lane, w, stride, cols, x, out,
+                [$($an => $ar),*]);
+        }
+
+        $(#[$doc])*
+        pub(crate) fn $name(
+            kernel: Kernel,
+            w: &[$t],
+            stride: usize,
+            cols: usize,
+            x: &[$t],
+            out: &mut [$t],
+        ) {
+            debug_assert!(cols <= stride && cols <= out.len() && w.len() >= x.len() * stride);
+            match kernel {
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx2Fma if avx2_fma_detected() => {
+                    // SAFETY: the CPU supports avx2 and fma (checked just above; the check
+                    // is a cached load, negligible next to the kernel), which is all the
+                    // target features of this function require.
+                    unsafe { $avx2(w, stride, cols, x, out) }
+                }
+                _ => $portable(w, stride, cols, x, out),
+            }
+        }
+    };
 }
 
-fn gemv_f32_portable(w: &[f32], stride: usize, cols: usize, x: &[f32], out: &mut [f32]) {
-    gemv_body!(f32, false, MAX_BLOCK_PORTABLE_F32, LANES_F32, w, stride, cols, x, out,
-        [8 => 4, 16 => 2, 24 => 1, 32 => 1]);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn gemv_f64_avx2(w: &[f64], stride: usize, cols: usize, x: &[f64], out: &mut [f64]) {
-    gemv_body!(f64, true, MAX_BLOCK_AVX_F64, LANES_F64, w, stride, cols, x, out,
+gemv_kernel!(
+    /// out[c] = sum_p x[p] * w[p * stride + c] for c < cols, where `cols` is a multiple
+    /// of [`LANES_F64`] and at most `stride`; `w` holds `x.len()` rows of `stride`
+    /// entries. `kernel` must be available on this CPU (the predictor checks it at
+    /// construction).
+    gemv_f64, f64, LANES_F64,
+    gemv_f64_portable: MAX_BLOCK_PORTABLE_F64,
+        [4 => 4, 8 => 2, 12 => 2, 16 => 1, 20 => 1, 24 => 1],
+    gemv_f64_avx2: MAX_BLOCK_AVX_F64,
         [4 => 4, 8 => 4, 12 => 2, 16 => 2, 20 => 1, 24 => 1, 28 => 1, 32 => 1, 36 => 1,
-         40 => 1, 44 => 1, 48 => 1]);
-}
+         40 => 1, 44 => 1, 48 => 1]
+);
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn gemv_f32_avx2(w: &[f32], stride: usize, cols: usize, x: &[f32], out: &mut [f32]) {
-    gemv_body!(f32, true, MAX_BLOCK_AVX_F32, LANES_F32, w, stride, cols, x, out,
+gemv_kernel!(
+    /// The f32 twin of [`gemv_f64`], with `cols` a multiple of [`LANES_F32`].
+    gemv_f32, f32, LANES_F32,
+    gemv_f32_portable: MAX_BLOCK_PORTABLE_F32, [8 => 4, 16 => 2, 24 => 1, 32 => 1],
+    gemv_f32_avx2: MAX_BLOCK_AVX_F32,
         [8 => 4, 16 => 4, 24 => 2, 32 => 2, 40 => 1, 48 => 1, 56 => 1, 64 => 1, 72 => 1,
-         80 => 1, 88 => 1, 96 => 1]);
-}
-
-/// out[c] = sum_p x[p] * w[p * stride + c] for c < cols, where `cols` is a multiple of
-/// [`LANES_F64`] and at most `stride`; `w` holds `x.len()` rows of `stride` entries.
-/// `kernel` must be available on this CPU (the predictor checks it at construction).
-pub(crate) fn gemv_f64(
-    kernel: Kernel,
-    w: &[f64],
-    stride: usize,
-    cols: usize,
-    x: &[f64],
-    out: &mut [f64],
-) {
-    debug_assert!(cols <= stride && cols <= out.len() && w.len() >= x.len() * stride);
-    match kernel {
-        #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2Fma if avx2_fma_detected() => {
-            // SAFETY: the CPU supports avx2 and fma (checked just above; the check is a
-            // cached load, negligible next to the kernel), which is all the target
-            // features of this function require.
-            unsafe { gemv_f64_avx2(w, stride, cols, x, out) }
-        }
-        _ => gemv_f64_portable(w, stride, cols, x, out),
-    }
-}
-
-/// The f32 twin of [`gemv_f64`], with `cols` a multiple of [`LANES_F32`].
-pub(crate) fn gemv_f32(
-    kernel: Kernel,
-    w: &[f32],
-    stride: usize,
-    cols: usize,
-    x: &[f32],
-    out: &mut [f32],
-) {
-    debug_assert!(cols <= stride && cols <= out.len() && w.len() >= x.len() * stride);
-    match kernel {
-        #[cfg(target_arch = "x86_64")]
-        Kernel::Avx2Fma if avx2_fma_detected() => {
-            // SAFETY: as in `gemv_f64`: avx2 and fma are present on this CPU.
-            unsafe { gemv_f32_avx2(w, stride, cols, x, out) }
-        }
-        _ => gemv_f32_portable(w, stride, cols, x, out),
-    }
-}
+         80 => 1, 88 => 1, 96 => 1]
+);
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
@@ -335,6 +330,21 @@ mod tests {
             .collect()
     }
 
+    /// The weights (`p` rows of `stride`) and the input of the gemv tests: fixed values
+    /// `n / d - 1` in [-1, 1], with `ratio(n, d)` computing that in the tested type.
+    fn problem<T: Float>(
+        p: usize,
+        stride: usize,
+        ratio: impl Fn(usize, usize) -> T,
+    ) -> (AlignedBuf<T>, Vec<T>) {
+        let mut w = AlignedBuf::<T>::zeroed(p * stride);
+        for (i, v) in w.as_mut_slice().iter_mut().enumerate() {
+            *v = ratio((i * 7919) % 201, 100);
+        }
+        let x = (0..p).map(|i| ratio((i * 31) % 17, 8)).collect();
+        (w, x)
+    }
+
     /// Higham's gamma_m = m u / (1 - m u): the relative error bound of m roundings.
     fn gamma(m: usize, u: f64) -> f64 {
         let mu = m as f64 * u;
@@ -363,11 +373,7 @@ mod tests {
             for cols in (4..=120).step_by(4) {
                 let stride = cols + 4;
                 let p = 37;
-                let mut w = AlignedBuf::<f64>::zeroed(p * stride);
-                for (i, v) in w.as_mut_slice().iter_mut().enumerate() {
-                    *v = ((i * 7919) % 201) as f64 / 100.0 - 1.0;
-                }
-                let x: Vec<f64> = (0..p).map(|i| ((i * 31) % 17) as f64 / 8.0 - 1.0).collect();
+                let (w, x) = problem(p, stride, |n, d| n as f64 / d as f64 - 1.0);
                 let mut out = vec![f64::NAN; stride];
                 gemv_f64(kernel, w.as_slice(), stride, cols, &x, &mut out);
                 let expected = reference(w.as_slice(), stride, cols, &x);
@@ -393,11 +399,7 @@ mod tests {
             for cols in (8..=200).step_by(8) {
                 let stride = cols;
                 let p = 19;
-                let mut w = AlignedBuf::<f32>::zeroed(p * stride);
-                for (i, v) in w.as_mut_slice().iter_mut().enumerate() {
-                    *v = ((i * 7919) % 201) as f32 / 100.0 - 1.0;
-                }
-                let x: Vec<f32> = (0..p).map(|i| ((i * 31) % 17) as f32 / 8.0 - 1.0).collect();
+                let (w, x) = problem(p, stride, |n, d| n as f32 / d as f32 - 1.0);
                 let mut out = vec![f32::NAN; stride];
                 gemv_f32(kernel, w.as_slice(), stride, cols, &x, &mut out);
                 let w64: Vec<f64> = w.as_slice().iter().map(|&v| v as f64).collect();

@@ -108,6 +108,27 @@ impl CpFactors {
     }
 }
 
+/// The accessors [`Gate`] and [`Expert`] share: both are `bias + <CP tensor, x - m>`
+/// maps over `bias` and `factors` fields; each passes its own docs.
+macro_rules! bias_and_factors {
+    ($bias:literal, $factors:literal, $rank:literal) => {
+        #[doc = $bias]
+        pub fn bias(&self) -> &[f64] {
+            &self.bias
+        }
+
+        #[doc = $factors]
+        pub fn factors(&self) -> &CpFactors {
+            &self.factors
+        }
+
+        #[doc = $rank]
+        pub fn rank(&self) -> usize {
+            self.factors.rank()
+        }
+    };
+}
+
 /// The gate (tme) or the classifier (tlr): logits `a_k = bias_k + <V_k, x - m>`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gate {
@@ -120,20 +141,11 @@ impl Gate {
         Gate { bias, factors }
     }
 
-    /// The K biases.
-    pub fn bias(&self) -> &[f64] {
-        &self.bias
-    }
-
-    /// The K CP tensors V_k.
-    pub fn factors(&self) -> &CpFactors {
-        &self.factors
-    }
-
-    /// The gate rank R_g.
-    pub fn rank(&self) -> usize {
-        self.factors.rank()
-    }
+    bias_and_factors!(
+        "The K biases.",
+        "The K CP tensors V_k.",
+        "The gate rank R_g."
+    );
 }
 
 /// One expert: means `mu_j = bias_j + <W_j, x - m>` and an optional noise covariance.
@@ -153,20 +165,11 @@ impl Expert {
         }
     }
 
-    /// The D_out biases.
-    pub fn bias(&self) -> &[f64] {
-        &self.bias
-    }
-
-    /// The D_out CP tensors W_j.
-    pub fn factors(&self) -> &CpFactors {
-        &self.factors
-    }
-
-    /// The expert's rank R_k.
-    pub fn rank(&self) -> usize {
-        self.factors.rank()
-    }
+    bias_and_factors!(
+        "The D_out biases.",
+        "The D_out CP tensors W_j.",
+        "The expert's rank R_k."
+    );
 
     /// The noise covariance Sigma_k (D_out x D_out, row-major), exactly symmetric and
     /// positive definite; required for tme, optional for trr.

@@ -186,6 +186,12 @@ impl Predictor {
         Ok(())
     }
 
+    /// The checks every predicting call starts with: the sample `x`, then `y`.
+    fn check_x_y_len(&self, x_len: usize, y_len: usize) -> Result<(), Error> {
+        self.check_x_len(x_len)?;
+        Self::check_len("y", self.prediction.len(), y_len)
+    }
+
     fn check_len(argument: &'static str, expected: usize, found: usize) -> Result<(), Error> {
         if expected != found {
             return Err(Error::shape(argument, expected, found));
@@ -251,8 +257,7 @@ impl Predictor {
     /// receives the prediction (length [`Model::prediction_len`]): the gated mean
     /// `sum_k g_k mu_k` for tme, the expert's mean for trr, the class probabilities for tlr.
     pub fn predict(&mut self, x: &[f64], y: &mut [f64]) -> Result<(), Error> {
-        self.check_x_len(x.len())?;
-        Self::check_len("y", self.prediction.len(), y.len())?;
+        self.check_x_y_len(x.len(), y.len())?;
         self.forward(x, "predict")?;
         y.copy_from_slice(&self.prediction);
         Ok(())
@@ -276,8 +281,8 @@ impl Predictor {
         }
         let k = self.model.n_experts();
         self.columns_f64(x, k, "gate")?;
-        softmax(&self.columns[..k], &mut self.gate);
-        g.copy_from_slice(&self.gate);
+        // Straight into `g`: without the mixing, the gate needs no scratch copy.
+        softmax(&self.columns[..k], g);
         Ok(())
     }
 
@@ -289,8 +294,7 @@ impl Predictor {
         y: &mut [f64],
         g: &mut [f64],
     ) -> Result<(), Error> {
-        self.check_x_len(x.len())?;
-        Self::check_len("y", self.prediction.len(), y.len())?;
+        self.check_x_y_len(x.len(), y.len())?;
         Self::check_len("g", self.gate.len(), g.len())?;
         self.forward(x, "predict_with_gate")?;
         y.copy_from_slice(&self.prediction);
@@ -319,8 +323,7 @@ impl Predictor {
                 },
             });
         }
-        self.check_x_len(x.len())?;
-        Self::check_len("y", self.prediction.len(), y.len())?;
+        self.check_x_y_len(x.len(), y.len())?;
         Self::check_len("cov", self.covariance.len(), cov.len())?;
         self.forward(x, "predict_covariance")?;
         let d = model.n_outputs();
@@ -355,8 +358,7 @@ impl Predictor {
     /// softmax and mixing run in f64, so results stay within about 1e-5 relative of the
     /// f64 path (cancellation in an output can lose more, relative to that output).
     pub fn predict_f32(&mut self, x: &[f32], y: &mut [f32]) -> Result<(), Error> {
-        self.check_x_len(x.len())?;
-        Self::check_len("y", self.prediction.len(), y.len())?;
+        self.check_x_y_len(x.len(), y.len())?;
         let model = &self.model;
         let dense = &model.dense;
         let xin: &[f32] = match model.input_mean() {

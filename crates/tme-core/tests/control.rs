@@ -66,13 +66,7 @@ fn identity_model(n: usize, d_out: usize) -> Model {
     for j in 0..d_out.min(n) {
         weights[j * n + j] = 1.0;
     }
-    let mut f = FileSpec::default();
-    f.set_meta("format", "tme")
-        .set_meta("format_version", "1")
-        .set_meta("model", "trr")
-        .set_meta("input_shape", &format!("[{n}]"))
-        .set_meta("n_experts", "1")
-        .set_meta("n_outputs", &d_out.to_string());
+    let mut f = FileSpec::new("trr", &[n], 1, d_out);
     f.push(f64_tensor("expert.0.bias", &[d_out], &vec![0.0; d_out]));
     f.push(f64_tensor("expert.0.factor.0", &[d_out, 1, n], &weights));
     Model::from_bytes(&f.to_bytes()).unwrap()

@@ -692,14 +692,8 @@ fn absurd_declared_dimensions() {
     );
     // Within every size cap, but folding would cost over MAX_LOAD_WORK: P = 2^24 inputs,
     // one output, rank 64 (4 MB of factors fold to 2^31 multiply-adds and more).
-    let mut f = FileSpec::default();
-    f.set_meta("format", "tme")
-        .set_meta("format_version", "1")
-        .set_meta("model", "trr")
-        .set_meta("input_shape", "[4096, 4096]")
-        .set_meta("n_experts", "1")
-        .set_meta("n_outputs", "1")
-        .push(f64_tensor("expert.0.bias", &[1], &[0.0]))
+    let mut f = FileSpec::new("trr", &[4096, 4096], 1, 1);
+    f.push(f64_tensor("expert.0.bias", &[1], &[0.0]))
         .push(f64_tensor(
             "expert.0.factor.0",
             &[1, 64, 4096],

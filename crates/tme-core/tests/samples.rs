@@ -165,14 +165,8 @@ fn non_finite_sample_leaves_outputs_untouched() {
 /// A trr model y = sum(x): finite but huge inputs overflow; the output is not written.
 #[test]
 fn overflow_is_an_error_not_an_infinity() {
-    let mut f = FileSpec::default();
-    f.set_meta("format", "tme")
-        .set_meta("format_version", "1")
-        .set_meta("model", "trr")
-        .set_meta("input_shape", "[4]")
-        .set_meta("n_experts", "1")
-        .set_meta("n_outputs", "1")
-        .push(f64_tensor("expert.0.bias", &[1], &[0.0]))
+    let mut f = FileSpec::new("trr", &[4], 1, 1);
+    f.push(f64_tensor("expert.0.bias", &[1], &[0.0]))
         .push(f64_tensor("expert.0.factor.0", &[1, 1, 4], &[1.0; 4]));
     let mut p = Predictor::new(Model::from_bytes(&f.to_bytes()).unwrap());
     let mut y = [SENTINEL];
@@ -298,33 +292,34 @@ fn batch_argument_errors() {
     ));
 }
 
+/// The error `predict_covariance` gives on a model of `kind` that has none (with
+/// buffers of the right sizes), checked to be an `Unsupported` naming both.
+fn covariance_refused(p: &mut Predictor, d_out: usize, cov_len: usize, kind: ModelKind) -> Error {
+    let err = p
+        .predict_covariance(&[0.0; 6], &mut vec![0.0; d_out], &mut vec![0.0; cov_len])
+        .unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            Error::Unsupported {
+                operation: "predict_covariance",
+                kind: k,
+                ..
+            } if *k == kind
+        ),
+        "{err}"
+    );
+    err
+}
+
 #[test]
 fn unsupported_operations() {
     let mut p = Predictor::new(of_kind("tlr", false));
-    let err = p
-        .predict_covariance(&[0.0; 6], &mut [0.0; 3], &mut [0.0; 0])
-        .unwrap_err();
-    assert!(matches!(
-        err,
-        Error::Unsupported {
-            operation: "predict_covariance",
-            kind: ModelKind::Tlr,
-            ..
-        }
-    ));
+    let err = covariance_refused(&mut p, 3, 0, ModelKind::Tlr);
     assert!(err.to_string().contains("tlr"));
     let mut p = Predictor::new(of_kind("trr", false));
     assert!(!p.model().has_predictive_covariance());
-    let err = p
-        .predict_covariance(&[0.0; 6], &mut [0.0; 2], &mut [0.0; 4])
-        .unwrap_err();
-    assert!(matches!(
-        err,
-        Error::Unsupported {
-            kind: ModelKind::Trr,
-            ..
-        }
-    ));
+    covariance_refused(&mut p, 2, 4, ModelKind::Trr);
     // trr with its optional covariance: the predictive covariance is Sigma.
     let model = of_kind("trr", true);
     let sigma = model.covariance(0).unwrap().to_vec();

@@ -16,6 +16,10 @@ use tme_core::Model;
 
 use crate::errors::input_error;
 
+/// A float64 ndarray of any shape, or the Python error: what most functions here and
+/// the array methods of the bindings return.
+pub(crate) type ArrayResult<'py> = PyResult<Bound<'py, PyArrayDyn<f64>>>;
+
 /// `(8, 40)`, `(6,)`: a shape written as Python writes a tuple.
 pub(crate) fn shape_text(shape: &[usize]) -> String {
     match shape {
@@ -256,7 +260,7 @@ pub(crate) fn type_name(obj: &Bound<'_, PyAny>) -> String {
 pub(crate) fn loop_values<'py>(
     obj: &Bound<'py, PyAny>,
     argument: &'static str,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+) -> ArrayResult<'py> {
     let type_error = |found: String| {
         PyTypeError::new_err(format!(
             "`{argument}`: expected an array-like of real numbers, found {found}"
@@ -312,10 +316,7 @@ const STRICT_HINT: &str = "predict_one takes a float64 C-contiguous ndarray with
 
 /// The sample of `predict_one`: a float64, aligned, C-contiguous ndarray of shape
 /// input_shape or (P,). Nothing is converted on this path.
-pub(crate) fn one_sample<'py>(
-    obj: &Bound<'py, PyAny>,
-    model: &Model,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+pub(crate) fn one_sample<'py>(obj: &Bound<'py, PyAny>, model: &Model) -> ArrayResult<'py> {
     let py = obj.py();
     let array = match obj.cast::<PyArrayDyn<f64>>() {
         Ok(a) => a,
@@ -423,7 +424,7 @@ pub(crate) fn into_array<'py>(
     py: Python<'py>,
     data: Vec<f64>,
     shape: &[usize],
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+) -> ArrayResult<'py> {
     let array = ArrayD::from_shape_vec(IxDyn(shape), data)
         .map_err(|e| PyRuntimeError::new_err(format!("internal error: result shape: {e}")))?;
     Ok(array.into_pyarray(py))

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use numpy::{PyArray1, PyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -14,7 +14,7 @@ use pyo3::types::{PyBytes, PyDict, PyString, PyTuple};
 use tme_core::control as core;
 use tme_core::{Error, Model};
 
-use crate::arrays::{self, type_name};
+use crate::arrays::{self, type_name, ArrayResult};
 use crate::errors::{io_error, Context, FileKind, TmeError};
 use crate::gil::release_gil_if_long;
 use crate::predictor::Predictor;
@@ -23,6 +23,24 @@ use crate::predictor::Predictor;
 /// poisoned guard can only come from a panic outside it, which leaves the state whole.
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// A constructed core value behind the mutex of its binding, or its error as a
+/// `tme` exception: the shared end of the `__new__` of the stateful classes.
+fn guarded<T>(built: Result<T, Error>) -> PyResult<Mutex<T>> {
+    Ok(Mutex::new(built.map_err(TmeError::from)?))
+}
+
+/// The `step` of `CommandMapper` and `Controller`: `values` (the argument `argument`)
+/// read as in a control loop, then `step` on them under the lock.
+fn command_step(
+    values: &Bound<'_, PyAny>,
+    argument: &'static str,
+    step: impl FnOnce(&[f64]) -> core::Command,
+) -> PyResult<Command> {
+    let array = arrays::loop_values(values, argument)?;
+    let inner = arrays::with_values(&array, step)?;
+    Ok(Command { inner })
 }
 
 /// The Rust value inside `tme.control.ControlConfig` (which documents it).
@@ -176,18 +194,12 @@ pub struct LowPassFilter {
 impl LowPassFilter {
     #[new]
     fn new(n_channels: usize, cutoff_hz: f64, rate_hz: f64) -> PyResult<LowPassFilter> {
-        let inner = core::LowPass::new(n_channels, cutoff_hz, rate_hz).map_err(TmeError::from)?;
-        Ok(LowPassFilter {
-            inner: Mutex::new(inner),
-        })
+        let inner = guarded(core::LowPass::new(n_channels, cutoff_hz, rate_hz))?;
+        Ok(LowPassFilter { inner })
     }
 
     /// Filter one frame of n_channels values (any shape) into its own shape.
-    fn step<'py>(
-        &self,
-        py: Python<'py>,
-        x: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn step<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> ArrayResult<'py> {
         let array = arrays::loop_values(x, "x")?;
         let shape = array.shape().to_vec();
         let mut y = arrays::zeroed(array.len())?;
@@ -268,10 +280,8 @@ impl CommandMapper {
     #[new]
     fn new(config: &Bound<'_, PyAny>) -> PyResult<CommandMapper> {
         let config = ControlConfig::from_argument(config)?;
-        let inner = core::CommandMapper::new(&config).map_err(TmeError::from)?;
-        Ok(CommandMapper {
-            inner: Mutex::new(inner),
-        })
+        let inner = guarded(core::CommandMapper::new(&config))?;
+        Ok(CommandMapper { inner })
     }
 
     /// The command for one vector of activations.
@@ -283,9 +293,9 @@ impl CommandMapper {
     /// a `TypeError` for an argument that is not an array-like of real numbers.
     #[pyo3(signature = (activations, contact=false))]
     fn step(&self, activations: &Bound<'_, PyAny>, contact: bool) -> PyResult<Command> {
-        let array = arrays::loop_values(activations, "activations")?;
-        let inner = arrays::with_values(&array, |a| lock(&self.inner).step(a, contact))?;
-        Ok(Command { inner })
+        command_step(activations, "activations", |a| {
+            lock(&self.inner).step(a, contact)
+        })
     }
 
     /// Back to the initial posture and the `"free"` state.
@@ -362,11 +372,8 @@ impl Controller {
     ) -> PyResult<Controller> {
         let model = model_argument(py, model)?;
         let config = ControlConfig::from_argument(config)?;
-        let inner = core::Controller::new(Arc::clone(&model), config).map_err(TmeError::from)?;
-        Ok(Controller {
-            model,
-            inner: Mutex::new(inner),
-        })
+        let inner = guarded(core::Controller::new(Arc::clone(&model), config))?;
+        Ok(Controller { model, inner })
     }
 
     /// One control step: filter, predict, map.
@@ -380,9 +387,7 @@ impl Controller {
     /// a frame that is not an array-like of real numbers.
     #[pyo3(signature = (frame, contact=false))]
     fn step(&self, frame: &Bound<'_, PyAny>, contact: bool) -> PyResult<Command> {
-        let array = arrays::loop_values(frame, "frame")?;
-        let inner = arrays::with_values(&array, |x| lock(&self.inner).step(x, contact))?;
-        Ok(Command { inner })
+        command_step(frame, "frame", |x| lock(&self.inner).step(x, contact))
     }
 
     /// Forget the filter state; reset the mapper, activations and stats.

@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, PoisonError};
 
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyTuple};
 use tme_core::{Error, Model, ModelKind, Parallelism};
 
-use crate::arrays::{self, Samples};
+use crate::arrays::{self, ArrayResult, Samples};
 use crate::errors::{Context, TmeError};
 use crate::gil::release_gil_if_long;
 
@@ -131,7 +131,7 @@ impl Predictor {
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
         what: RowOutput,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    ) -> ArrayResult<'py> {
         let model = &*self.model;
         let (method, row, columns) = match what {
             RowOutput::Prediction => ("predict", model.prediction_len(), model.n_columns()),
@@ -229,11 +229,7 @@ impl Predictor {
     ///     >>> p.predict(X).shape, p.predict(X.reshape(40, 6)).shape, p.predict(X[0]).shape
     ///     ((40, 2), (40, 2), (2,))
     #[allow(non_snake_case)]
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        X: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn predict<'py>(&self, py: Python<'py>, X: &Bound<'py, PyAny>) -> ArrayResult<'py> {
         self.per_row(py, X, RowOutput::Prediction)
     }
 
@@ -311,11 +307,7 @@ impl Predictor {
     ///     >>> g.shape, bool(np.allclose(g.sum(axis=1), 1.0))
     ///     ((60, 2), True)
     #[allow(non_snake_case)]
-    fn gate_probabilities<'py>(
-        &self,
-        py: Python<'py>,
-        X: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn gate_probabilities<'py>(&self, py: Python<'py>, X: &Bound<'py, PyAny>) -> ArrayResult<'py> {
         self.per_row(py, X, RowOutput::Gate)
     }
 
@@ -338,11 +330,7 @@ impl Predictor {
     ///     >>> proba.shape, bool(np.allclose(proba.sum(axis=1), 1.0))
     ///     ((60, 2), True)
     #[allow(non_snake_case)]
-    fn predict_proba<'py>(
-        &self,
-        py: Python<'py>,
-        X: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn predict_proba<'py>(&self, py: Python<'py>, X: &Bound<'py, PyAny>) -> ArrayResult<'py> {
         if self.model.kind() != ModelKind::Tlr {
             return Err(self.unsupported(
                 "predict_proba",
@@ -371,11 +359,7 @@ impl Predictor {
     ///     >>> p.predict_covariance(X).shape, p.predict_covariance(X[0]).shape
     ///     ((60, 2, 2), (2, 2))
     #[allow(non_snake_case)]
-    fn predict_covariance<'py>(
-        &self,
-        py: Python<'py>,
-        X: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn predict_covariance<'py>(&self, py: Python<'py>, X: &Bound<'py, PyAny>) -> ArrayResult<'py> {
         if !self.model.has_predictive_covariance() {
             return Err(self.unsupported(
                 "predict_covariance",

@@ -201,39 +201,45 @@ impl LowPass {
     }
 }
 
-/// [`pass`] compiled for AVX2 when the CPU has it (twice the lanes of the x86-64
-/// baseline's SSE2), else the portable build. Both give the same bits: Rust never
-/// fuses a multiply and an add on its own.
-#[inline(always)]
-fn pass_fastest(
-    x: &[f64],
-    last: (&[f64], &[f64]),
-    out: &mut [f64],
-    next_y: &mut [f64],
-    b0: f64,
-    scale: f64,
-) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { pass_avx2(x, last, out, next_y, b0, scale) };
+/// Defines `$name`, which runs `$body` compiled for AVX2 when the CPU has it (through
+/// `$avx2`, a copy of `$body` built with that target feature), else the portable build;
+/// the argument list is written once for the dispatcher and its AVX2 twin.
+macro_rules! avx2_or_portable {
+    ($(#[$doc:meta])* fn $name:ident / $avx2:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty
+        = $body:ident) => {
+        $(#[$doc])*
+        #[inline(always)]
+        fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    return unsafe { $avx2($($arg),*) };
+                }
+            }
+            $body($($arg),*)
         }
-    }
-    pass(x, last, out, next_y, b0, scale)
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx2($($arg: $ty),*) -> $ret {
+            $body($($arg),*)
+        }
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn pass_avx2(
-    x: &[f64],
-    last: (&[f64], &[f64]),
-    out: &mut [f64],
-    next_y: &mut [f64],
-    b0: f64,
-    scale: f64,
-) -> bool {
-    pass(x, last, out, next_y, b0, scale)
+avx2_or_portable! {
+    /// [`pass`] compiled for AVX2 when the CPU has it (twice the lanes of the x86-64
+    /// baseline's SSE2), else the portable build. Both give the same bits: Rust never
+    /// fuses a multiply and an add on its own.
+    fn pass_fastest / pass_avx2(
+        x: &[f64],
+        last: (&[f64], &[f64]),
+        out: &mut [f64],
+        next_y: &mut [f64],
+        b0: f64,
+        scale: f64,
+    ) -> bool = pass
 }
 
 /// One filter step over all channels: `out = scale * y` and `next_y` = y, from the

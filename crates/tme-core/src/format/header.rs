@@ -29,6 +29,23 @@ fn required<'a>(m: &'a HashMap<String, String>, key: &str) -> Result<&'a str, Er
     })
 }
 
+/// The value paired with a required key's string among `choices`; any other string is
+/// an error of `kind` (one helper for `format`, `format_version` and `model`).
+fn required_choice<T: Copy>(
+    m: &HashMap<String, String>,
+    key: &str,
+    choices: &[(&str, T)],
+    kind: Kind,
+    expected: &str,
+) -> Result<T, Error> {
+    let found = required(m, key)?;
+    choices
+        .iter()
+        .find(|(name, _)| *name == found)
+        .map(|&(_, value)| value)
+        .ok_or_else(|| meta_error(kind, key, expected, found))
+}
+
 /// A decimal count as written by `str(int)`: digits only, no sign, no leading zeros.
 /// `Ok(None)` means all digits but too large for `usize`.
 pub(super) fn parse_count(s: &str) -> Result<Option<usize>, ()> {
@@ -58,33 +75,25 @@ fn read_count(m: &HashMap<String, String>, key: &str, cap: usize) -> Result<usiz
 /// Reads the six required keys (`format`, `format_version`, `model`, `input_shape`,
 /// `n_experts`, `n_outputs`) and checks them against each other and the caps.
 pub(super) fn read_declared_model(m: &HashMap<String, String>) -> Result<DeclaredModel, Error> {
-    let format = required(m, "format")?;
-    if format != "tme" {
-        return Err(meta_error(Kind::UnknownFormat, "format", "\"tme\"", format));
-    }
-    let version = required(m, "format_version")?;
-    if version != "1" {
-        return Err(meta_error(
-            Kind::UnsupportedVersion,
-            "format_version",
-            "\"1\" (the only version this reader knows)",
-            version,
-        ));
-    }
-    let model = required(m, "model")?;
-    let kind = match model {
-        "tme" => ModelKind::Tme,
-        "trr" => ModelKind::Trr,
-        "tlr" => ModelKind::Tlr,
-        other => {
-            return Err(meta_error(
-                Kind::UnknownModelKind,
-                "model",
-                "one of \"tme\", \"trr\", \"tlr\"",
-                other,
-            ))
-        }
-    };
+    required_choice(m, "format", &[("tme", ())], Kind::UnknownFormat, "\"tme\"")?;
+    required_choice(
+        m,
+        "format_version",
+        &[("1", ())],
+        Kind::UnsupportedVersion,
+        "\"1\" (the only version this reader knows)",
+    )?;
+    let kind = required_choice(
+        m,
+        "model",
+        &[
+            ("tme", ModelKind::Tme),
+            ("trr", ModelKind::Trr),
+            ("tlr", ModelKind::Tlr),
+        ],
+        Kind::UnknownModelKind,
+        "one of \"tme\", \"trr\", \"tlr\"",
+    )?;
 
     let raw_shape = required(m, "input_shape")?;
     let expected_shape = "a JSON list of positive integers such as \"[8, 40]\"";
