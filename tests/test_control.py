@@ -4,7 +4,6 @@ composed classes, bad input, configuration errors."""
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import subprocess
@@ -14,6 +13,7 @@ from functools import cache
 import numpy as np
 import pytest
 import tme
+from _control_configs import base_config
 from _tolerance import (
     U,
     abs_dense,
@@ -35,31 +35,6 @@ from tme.exceptions import ConfigError, InputError, ModelFileNotFoundError, TmeE
 
 SHAPE = (2, 3)
 P = 6
-
-
-def base_config(**changes) -> dict:
-    """The configuration of the shared spec, with top-level keys replaced."""
-    cfg = {
-        "rate_hz": 100.0,
-        "filter": {"cutoff_hz": 5.0},
-        "input_scale": 1.0,
-        "arm": {
-            "forward": {"output": 0, "threshold": 0.2, "gain": 0.5},
-            "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
-            "max_velocity": 0.25,
-        },
-        "hand": {
-            "close": {"output": 2, "threshold": 0.2, "gain": 1.5},
-            "open": {"output": 3, "threshold": 0.2, "gain": 1.5},
-            "max_rate": 1.0,
-            "posture_min": 0.0,
-            "posture_max": 1.0,
-            "initial_posture": 0.0,
-        },
-        "holding": {"enabled": True, "release_threshold": 0.3},
-    }
-    cfg.update(copy.deepcopy(changes))
-    return cfg
 
 
 @cache
@@ -576,81 +551,70 @@ def test_config_file(tmp_path):
         ControlConfig.load(path)
 
 
-def _set(path: str, value):
-    def change(d: dict):
-        *parents, last = path.split(".")
-        for p in parents:
-            d = d[p]
-        if value is KeyError:
-            del d[last]
-        else:
-            d[last] = value
-
-    return change
+def _set(d: dict, path: str, value) -> None:
+    """Set the key at the dotted ``path`` of ``d`` (KeyError: delete it)."""
+    *parents, last = path.split(".")
+    for p in parents:
+        d = d[p]
+    if value is KeyError:
+        del d[last]
+    else:
+        d[last] = value
 
 
+#: (key, value set there or KeyError to delete it, part of the expected, the found)
 CONFIG_ERRORS = [
     # missing key
-    (_set("rate_hz", KeyError), "rate_hz", "a number", "no value (missing key)"),
-    (_set("arm.forward", KeyError), "arm.forward", "an object", "missing key"),
-    (_set("hand.open.gain", KeyError), "hand.open.gain", "a number", "missing key"),
+    ("rate_hz", KeyError, "a number", "no value (missing key)"),
+    ("arm.forward", KeyError, "an object", "missing key"),
+    ("hand.open.gain", KeyError, "a number", "missing key"),
     # unknown key
-    (_set("speed", 1.0), "speed", "one of the keys `rate_hz`", "an unknown key"),
-    (_set("arm.forward.offset", 0.1), "arm.forward.offset", "`output`", "unknown"),
+    ("speed", 1.0, "one of the keys `rate_hz`", "an unknown key"),
+    ("arm.forward.offset", 0.1, "`output`", "unknown"),
     # wrong type
-    (_set("rate_hz", "fast"), "rate_hz", "a number", 'the string "fast"'),
-    (_set("arm", [1, 2]), "arm", "an object", "an array"),
-    (_set("holding.enabled", 1), "holding.enabled", "true or false", "found 1"),
-    (_set("hand.close.output", 1.5), "hand.close.output", "non-negative int", "1.5"),
-    (_set("hand.close.output", -1), "hand.close.output", "non-negative int", "-1"),
+    ("rate_hz", "fast", "a number", 'the string "fast"'),
+    ("arm", [1, 2], "an object", "an array"),
+    ("holding.enabled", 1, "true or false", "found 1"),
+    ("hand.close.output", 1.5, "non-negative int", "1.5"),
+    ("hand.close.output", -1, "non-negative int", "-1"),
     # non-finite (no JSON form)
-    (_set("arm.forward.gain", float("nan")), "arm.forward.gain", "finite", "NaN"),
-    (_set("hand.max_rate", float("inf")), "hand.max_rate", "finite", "inf"),
+    ("arm.forward.gain", float("nan"), "finite", "NaN"),
+    ("hand.max_rate", float("inf"), "finite", "inf"),
     # out of range
-    (_set("rate_hz", 0.0), "rate_hz", "a number in [0.001, 1000000]", "found 0"),
-    (_set("rate_hz", 1e-310), "rate_hz", "[0.001, 1000000] (Hz)", "found 1e-310"),
-    (_set("rate_hz", 2e6), "rate_hz", "[0.001, 1000000]", "found 2000000"),
-    (_set("input_scale", -2.0), "input_scale", "> 0", "found -2"),
-    (_set("filter.cutoff_hz", 50.0), "filter.cutoff_hz", "(0, 50)", "found 50"),
-    (_set("filter.cutoff_hz", 0.0), "filter.cutoff_hz", "Nyquist", "found 0"),
-    (
-        _set("arm.backward.gain", -0.5),
-        "arm.backward.gain",
-        "[0, 1000000]",
-        "found -0.5",
-    ),
-    (_set("arm.max_velocity", 0.0), "arm.max_velocity", "(0, 1000000]", "found 0"),
-    (_set("hand.posture_max", 0.0), "hand.posture_max", "> hand.posture_min", "0"),
-    (_set("hand.initial_posture", 2.0), "hand.initial_posture", "[0, 1]", "found 2"),
+    ("rate_hz", 0.0, "a number in [0.001, 1000000]", "found 0"),
+    ("rate_hz", 1e-310, "[0.001, 1000000] (Hz)", "found 1e-310"),
+    ("rate_hz", 2e6, "[0.001, 1000000]", "found 2000000"),
+    ("input_scale", -2.0, "> 0", "found -2"),
+    ("filter.cutoff_hz", 50.0, "(0, 50)", "found 50"),
+    ("filter.cutoff_hz", 0.0, "Nyquist", "found 0"),
+    ("arm.backward.gain", -0.5, "[0, 1000000]", "found -0.5"),
+    ("arm.max_velocity", 0.0, "(0, 1000000]", "found 0"),
+    ("hand.posture_max", 0.0, "> hand.posture_min", "0"),
+    ("hand.initial_posture", 2.0, "[0, 1]", "found 2"),
     # beyond the magnitude bound
-    (_set("arm.forward.gain", 1e30), "arm.forward.gain", "[0, 1000000]", "1e30"),
-    (
-        _set("hand.close.threshold", -1e300),
-        "hand.close.threshold",
-        "[-1000000",
-        "-1e300",
-    ),
-    (_set("hand.max_rate", 1e7), "hand.max_rate", "(0, 1000000]", "found 10000000"),
-    (_set("hand.posture_min", -1e9), "hand.posture_min", "[-1000000", "-1000000000"),
+    ("arm.forward.gain", 1e30, "[0, 1000000]", "1e30"),
+    ("hand.close.threshold", -1e300, "[-1000000", "-1e300"),
+    ("hand.max_rate", 1e7, "(0, 1000000]", "found 10000000"),
+    ("hand.posture_min", -1e9, "[-1000000", "-1000000000"),
     # an int beyond 64 bits is a float, then checked against the range
-    (_set("hand.open.gain", 10**30), "hand.open.gain", "[0, 1000000]", "found 1e30"),
-    (_set("arm.forward.threshold", -(10**25)), "arm.forward.threshold", "[-1", "-1e25"),
+    ("hand.open.gain", 10**30, "[0, 1000000]", "found 1e30"),
+    ("arm.forward.threshold", -(10**25), "[-1", "-1e25"),
     # release below the open threshold
     (
-        _set("holding.release_threshold", 0.1),
         "holding.release_threshold",
+        0.1,
         "[hand.open.threshold, 1000000] = [0.2, 1000000]",
         "found 0.1",
     ),
     # two channels on one output
-    (_set("hand.open.output", 0), "hand.open.output", "`arm.forward`", "found 0"),
+    ("hand.open.output", 0, "`arm.forward`", "found 0"),
 ]
 
 
-@pytest.mark.parametrize(("change", "key", "expected", "found"), CONFIG_ERRORS)
-def test_config_errors_name_key_expected_and_found(change, key, expected, found):
+@pytest.mark.parametrize(("key", "value", "expected", "found"), CONFIG_ERRORS)
+def test_config_errors_name_key_expected_and_found(key, value, expected, found):
     d = base_config()
-    change(d)
+    _set(d, key, value)
     with pytest.raises(ConfigError) as info:
         ControlConfig.from_dict(d)
     err = info.value

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 import tme
+from _control_configs import base_config
 from sklearn.exceptions import ConvergenceWarning
 from tme.control import MAX_CHANNELS, ControlConfig, LowPassFilter
 
@@ -422,20 +423,7 @@ def test_filter_channel_counts_of_the_wrong_type_stay_type_errors(n_channels):
 @pytest.mark.parametrize("output", [-1, 2**64, 2**70, np.int64(-1)])
 def test_config_output_indices_out_of_range_are_config_errors(output):
     # the other integers of the control classes: the channels' outputs
-    d = {
-        "rate_hz": 100.0,
-        "filter": None,
-        "arm": {
-            "forward": {"output": output, "threshold": 0.2, "gain": 0.5},
-            "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
-            "max_velocity": 0.25,
-        },
-        "hand": {
-            "close": {"output": 2, "threshold": 0.2, "gain": 1.5},
-            "open": {"output": 3, "threshold": 0.2, "gain": 1.5},
-            "max_rate": 1.0,
-        },
-        "holding": {"enabled": True, "release_threshold": 0.3},
-    }
+    d = base_config(filter=None)
+    d["arm"]["forward"]["output"] = output
     with pytest.raises(tme.ConfigError, match=r"`arm\.forward\.output`: expected"):
         ControlConfig.from_dict(d)

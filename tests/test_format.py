@@ -1016,12 +1016,20 @@ def _fresh_ridge(seed: int) -> tuple[tme.TensorRidge, np.ndarray]:
     return tme.TensorRidge(rank=1, random_state=0).fit(X, y), X
 
 
-def test_failed_serialisation_keeps_old_file(tmp_path, monkeypatch):
-    old, _ = _fresh_ridge(1)
-    new, _ = _fresh_ridge(2)
-    path = tmp_path / "model.tme"
+def _replaced_file(
+    path, seed: int
+) -> tuple[tme.TensorRidge, tme.TensorRidge, np.ndarray, bytes]:
+    """A ridge (``seed``) saved at ``path`` and another (``seed + 1``) to save over
+    it: ``(old, new, X of old, the file's bytes)``."""
+    old, X = _fresh_ridge(seed)
+    new, _ = _fresh_ridge(seed + 1)
     old.save(path)
-    before = path.read_bytes()
+    return old, new, X, path.read_bytes()
+
+
+def test_failed_serialisation_keeps_old_file(tmp_path, monkeypatch):
+    path = tmp_path / "model.tme"
+    _, new, _, before = _replaced_file(path, seed=1)
 
     def boom(self):
         raise RuntimeError("serialisation failed")
@@ -1041,11 +1049,8 @@ def test_failed_serialisation_keeps_old_file(tmp_path, monkeypatch):
 
 
 def test_failed_instance_serialisation_keeps_old_file(tmp_path, monkeypatch):
-    old, X = _fresh_ridge(3)
-    new, _ = _fresh_ridge(4)
     path = tmp_path / "m.tme"
-    old.save(path)
-    before = path.read_bytes()
+    old, new, X, before = _replaced_file(path, seed=3)
 
     def boom():
         raise MemoryError("no memory")
@@ -1060,11 +1065,8 @@ def test_failed_instance_serialisation_keeps_old_file(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("failing", ["fsync", "replace"])
 def test_failed_write_keeps_old_file_and_removes_temp(tmp_path, monkeypatch, failing):
-    old, _ = _fresh_ridge(5)
-    new, _ = _fresh_ridge(6)
     path = tmp_path / "model.tme"
-    old.save(path)
-    before = path.read_bytes()
+    _, new, _, before = _replaced_file(path, seed=5)
 
     def broken(*args, **kwargs):
         raise OSError(f"{failing} failed")

@@ -9,17 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from . import algebra, io, tensor
-from .exceptions import (
-    CollapsedExpertWarning,
-    ConfigError,
-    InputError,
-    ModelFileNotFoundError,
-    ModelFormatError,
-    PathError,
-    TmeError,
-    UnsupportedOperationError,
-)
+from . import algebra, exceptions, io, tensor
+from .exceptions import *  # noqa: F403
 from .io import read_model
 from .loading import load
 from .logistic import TensorLogisticRegression
@@ -32,19 +23,13 @@ if TYPE_CHECKING:
 
 __version__ = io.package_version()
 
+# The exceptions and warnings are exported under their names in exceptions.__all__.
 __all__ = [
-    "CollapsedExpertWarning",
-    "ConfigError",
-    "InputError",
-    "ModelFileNotFoundError",
-    "ModelFormatError",
-    "PathError",
+    *exceptions.__all__,
     "Predictor",
     "TensorLogisticRegression",
     "TensorMixtureOfExperts",
     "TensorRidge",
-    "TmeError",
-    "UnsupportedOperationError",
     "__version__",
     "algebra",
     "io",

@@ -8,6 +8,7 @@ import json
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from io import BytesIO
 from typing import Any
 
@@ -263,6 +264,16 @@ def bench_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _model_subcommand(
+    sub: Any, name: str, summary: str, run: Callable[[argparse.Namespace], int]
+) -> Any:
+    """A subcommand that reads a model file, its first argument, and runs ``run``."""
+    parser = add_subcommand(sub, name, summary)
+    parser.add_argument("model", help="model file")
+    parser.set_defaults(run=run)
+    return parser
+
+
 def add_model_commands(sub: Any) -> None:
     """Add ``fit``, ``predict``, ``inspect`` and ``bench`` to the subparsers ``sub``."""
     fit_parser = add_subcommand(sub, "fit", "fit a model on .npy/.npz data and save it")
@@ -352,10 +363,9 @@ def add_model_commands(sub: Any) -> None:
     )
     fit_parser.set_defaults(run=fit_command)
 
-    predict_parser = add_subcommand(
-        sub, "predict", "predict with a model file (Rust core)"
+    predict_parser = _model_subcommand(
+        sub, "predict", "predict with a model file (Rust core)", predict_command
     )
-    predict_parser.add_argument("model", help="model file")
     predict_parser.add_argument("data", help=".npy of X, or .npz with an array X")
     predict_parser.add_argument(
         "-o",
@@ -368,21 +378,19 @@ def add_model_commands(sub: Any) -> None:
     predict_parser.add_argument(
         "--quiet", action="store_true", help="no 'wrote' line (default: off)"
     )
-    predict_parser.set_defaults(run=predict_command)
 
-    inspect_parser = add_subcommand(
-        sub, "inspect", "print a model file's kind and shapes"
+    inspect_parser = _model_subcommand(
+        sub, "inspect", "print a model file's kind and shapes", inspect_command
     )
-    inspect_parser.add_argument("model", help="model file")
     inspect_parser.add_argument(
         "--json",
         action="store_true",
         help="one JSON object instead of a table (default: off)",
     )
-    inspect_parser.set_defaults(run=inspect_command)
 
-    bench_parser = add_subcommand(sub, "bench", "per-sample latency of a model file")
-    bench_parser.add_argument("model", help="model file")
+    bench_parser = _model_subcommand(
+        sub, "bench", "per-sample latency of a model file", bench_command
+    )
     bench_parser.add_argument(
         "--calls",
         type=positive,
@@ -395,4 +403,3 @@ def add_model_commands(sub: Any) -> None:
         default=0,
         help="seed of the random samples (default: 0)",
     )
-    bench_parser.set_defaults(run=bench_command)

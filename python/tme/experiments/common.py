@@ -31,6 +31,7 @@ __all__ = [
     "rmse",
     "save_figure",
     "write_rows_csv",
+    "write_tables",
 ]
 
 T = TypeVar("T")
@@ -305,6 +306,42 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     return "\n".join(
         [line(header), line("---" for _ in header), *(line(r) for r in rows)]
     )
+
+
+def write_tables(
+    write: Callable[..., None],
+    description: str,
+    tables: Iterable[tuple[str, str]],
+) -> None:
+    """Write a report with ``write`` (a ``print``-like function): ``description``,
+    then for each ``(title, table)`` a blank line, the title (unless empty) and the
+    table.
+
+    Parameters
+    ----------
+    write : callable
+        Called with the text of one line (or with nothing, for a blank line).
+    description : str
+        The first lines of the report.
+    tables : iterable of (str, str)
+        Titles and tables (markdown, as :func:`markdown_table` writes them).
+
+    Examples
+    --------
+    >>> write_tables(print, "Run of 2 fits.", [("Table I", "| a |"), ("", "| b |")])
+    Run of 2 fits.
+    <BLANKLINE>
+    Table I
+    | a |
+    <BLANKLINE>
+    | b |
+    """
+    write(description)
+    for title, table in tables:
+        write()
+        if title:
+            write(title)
+        write(table)
 
 
 def write_rows_csv(

@@ -3,94 +3,18 @@ participants drive an arm and a hand through tme.control (docs/control.md)."""
 
 from __future__ import annotations
 
-from .participant import (
-    FINGERS_EXTENSION,
-    PLAN,
-    POWER_GRASP,
-    WRIST_EXTENSION,
-    WRIST_FLEXION,
-    ParticipantSettings,
-    ScriptedParticipant,
-)
-from .report import (
-    CSV_COLUMNS,
-    describe,
-    failure_counts,
-    plot_trial,
-    reproduce,
-    table_failures,
-    table_rows,
-    table_success,
-    table_times,
-    table_training,
-    write_csv,
-)
-from .study import (
-    METHODS,
-    QUICK,
-    TeleopResult,
-    TeleopSettings,
-    TrainedModels,
-    run_teleop,
-    train_models,
-)
-from .trial import (
-    OracleController,
-    TrialResult,
-    controller_config,
-    make_controller,
-    make_mapper,
-    run_trial,
-)
-from .world import (
-    CAUSES,
-    OBJECTS,
-    TASKS,
-    GraspObject,
-    Observation,
-    Task,
-    World,
-    WorldConfig,
-)
+# Each module's __all__ is its public API; the package exports their union.
+from . import participant, report, study, trial, world
+from .participant import *  # noqa: F403
+from .report import *  # noqa: F403
+from .study import *  # noqa: F403
+from .trial import *  # noqa: F403
+from .world import *  # noqa: F403
 
 __all__ = [
-    "CAUSES",
-    "CSV_COLUMNS",
-    "FINGERS_EXTENSION",
-    "METHODS",
-    "OBJECTS",
-    "PLAN",
-    "POWER_GRASP",
-    "QUICK",
-    "TASKS",
-    "WRIST_EXTENSION",
-    "WRIST_FLEXION",
-    "GraspObject",
-    "Observation",
-    "OracleController",
-    "ParticipantSettings",
-    "ScriptedParticipant",
-    "Task",
-    "TeleopResult",
-    "TeleopSettings",
-    "TrainedModels",
-    "TrialResult",
-    "World",
-    "WorldConfig",
-    "controller_config",
-    "describe",
-    "failure_counts",
-    "make_controller",
-    "make_mapper",
-    "plot_trial",
-    "reproduce",
-    "run_teleop",
-    "run_trial",
-    "table_failures",
-    "table_rows",
-    "table_success",
-    "table_times",
-    "table_training",
-    "train_models",
-    "write_csv",
+    *participant.__all__,
+    *report.__all__,
+    *study.__all__,
+    *trial.__all__,
+    *world.__all__,
 ]

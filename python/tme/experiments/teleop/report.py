@@ -18,6 +18,7 @@ from ..common import (
     report_writer,
     save_figure,
     write_rows_csv,
+    write_tables,
 )
 from .study import TeleopResult, TeleopSettings, run_teleop
 from .trial import TrialResult
@@ -424,19 +425,16 @@ def reproduce(
     ) as progress:
         result = run_teleop(settings, progress=progress)
     write = report_writer(quiet, stream)
-    write(describe(result))
-    write()
-    write("Success per task (Table III-like)")
-    write(table_success(result))
-    write()
-    write("Failure causes (Table IV-like)")
-    write(table_failures(result))
-    write()
-    write("Completion time of the successful tasks (s)")
-    write(table_times(result))
-    write()
-    write("Models")
-    write(table_training(result))
+    write_tables(
+        write,
+        describe(result),
+        [
+            ("Success per task (Table III-like)", table_success(result)),
+            ("Failure causes (Table IV-like)", table_failures(result)),
+            ("Completion time of the successful tasks (s)", table_times(result)),
+            ("Models", table_training(result)),
+        ],
+    )
     if folder is not None:
         write()
         write("wrote", write_csv(result, folder / "teleop_trials.csv"))

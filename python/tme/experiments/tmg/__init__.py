@@ -3,41 +3,16 @@ RR, ME, GP, TRR and TME on simulated participants (docs/reproduction.md)."""
 
 from __future__ import annotations
 
-from .methods import MethodRun, ParticipantData, cv_groups, fit_method
-from .report import (
-    CSV_COLUMNS,
-    describe,
-    plot_predictions,
-    read_csv,
-    reproduce,
-    table_rmse,
-    table_rows,
-    table_times,
-    write_csv,
-)
-from .settings import METHODS, QUICK, TmgSettings, parameters_from_json
-from .study import MethodFit, TmgResult, activation_rmse, run_tmg
+# Each module's __all__ is its public API; the package exports their union.
+from . import methods, report, settings, study
+from .methods import *  # noqa: F403
+from .report import *  # noqa: F403
+from .settings import *  # noqa: F403
+from .study import *  # noqa: F403
 
 __all__ = [
-    "CSV_COLUMNS",
-    "METHODS",
-    "QUICK",
-    "MethodFit",
-    "MethodRun",
-    "ParticipantData",
-    "TmgResult",
-    "TmgSettings",
-    "activation_rmse",
-    "cv_groups",
-    "describe",
-    "fit_method",
-    "parameters_from_json",
-    "plot_predictions",
-    "read_csv",
-    "reproduce",
-    "run_tmg",
-    "table_rmse",
-    "table_rows",
-    "table_times",
-    "write_csv",
+    *methods.__all__,
+    *report.__all__,
+    *settings.__all__,
+    *study.__all__,
 ]

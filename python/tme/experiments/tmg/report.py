@@ -14,7 +14,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...datasets.tmg import MOVEMENTS, N_REPETITIONS, TMGParameters
-from ..common import markdown_table, progress_lines, pyplot, save_figure, write_rows_csv
+from ..common import (
+    markdown_table,
+    progress_lines,
+    pyplot,
+    save_figure,
+    write_rows_csv,
+    write_tables,
+)
 from .settings import TmgSettings
 from .study import TmgResult, run_tmg
 
@@ -300,13 +307,14 @@ def reproduce(
     with progress_lines(n_fits, "tmg fits", quiet) as progress:
         result = run_tmg(settings, progress)
     print()
-    print(describe(result))
-    print()
-    print("Table I (test RMSE)")
-    print(table_rmse(result))
-    print()
-    print("Table II (times)")
-    print(table_times(result))
+    write_tables(
+        print,
+        describe(result),
+        [
+            ("Table I (test RMSE)", table_rmse(result)),
+            ("Table II (times)", table_times(result)),
+        ],
+    )
     if out is not None:
         folder = Path(out)
         folder.mkdir(parents=True, exist_ok=True)
