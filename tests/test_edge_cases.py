@@ -243,7 +243,9 @@ def test_huge_data_keep_the_meaning_of_the_penalty(kind, order):
     else:  # X by s: gate and expert factors s**(-1/D), data terms unchanged
         s_x, s_y = s, 1.0
         factors = {"gate_alpha": s ** (2 / d), "expert_alpha": s ** (2 / d)}
-        params.update(max_iter=4, tol=0.0)
+        # k-means keeps both experts alive in the unpenalised fit below on these
+        # 60 samples; a start that lets one collapse would warn and prove nothing
+        params.update(max_iter=4, tol=0.0, init="kmeans")
     X, y, ref, big = scaled_fits(kind, order, s_x, s_y, params, factors)
     method = "predict_proba" if kind == "tlr" else "predict"
     expected = getattr(ref, method)(X)

@@ -1,5 +1,6 @@
 """TensorMixtureOfExperts: monotone EM, recovery vs the vector ME, robustness."""
 
+import re
 import warnings
 from functools import reduce
 
@@ -115,7 +116,11 @@ def test_reproducible_with_random_state(rng):
         ).fit(X, y)
     np.testing.assert_array_equal(a.predict(X), b.predict(X))
     np.testing.assert_array_equal(a.log_likelihood_, b.log_likelihood_)
-    assert a.init_used_.startswith("kmeans (start ")
+    # "auto" takes the subspace start, then k-means; the held-out score chooses
+    assert re.match(
+        r"(subspace|kmeans) \(start [12] of 2\), chosen on held-out samples",
+        a.init_used_,
+    ), a.init_used_
     assert not np.array_equal(a.log_likelihood_, c.log_likelihood_)
 
 

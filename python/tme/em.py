@@ -4,14 +4,11 @@ of one run, the E-step and the M-step (docs/equations.md, TME).
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import log_softmax, logsumexp
-from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
 
 from . import algebra, blocks
 from .logistic import fit_softmax_factors, start_factors
@@ -21,9 +18,11 @@ __all__ = [
     "COLLAPSE_MASS",
     "EMProblem",
     "EMState",
-    "initial_responsibilities",
+    "linear_parts",
     "log_gaussians",
+    "n_free_parameters",
     "output_scale",
+    "sample_log_likelihoods",
 ]
 
 #: ALS sweeps of the experts in the first M-step (from the initial responsibilities):
@@ -39,29 +38,22 @@ _GATE_BLOCK_MAXITER = 10
 COLLAPSE_MASS = 1.0
 
 
+def n_free_parameters(
+    shape: tuple[int, ...], gate_rank: int, expert_ranks: list[int], n_outputs: int
+) -> int:
+    """Free parameters of a TME (docs/equations.md, BIC): each CP tensor of rank R
+    counts ``R * (sum_d I_d - D + 1)``; the gate K - 1 tensors and biases; each
+    expert its n_outputs tensors and biases and a symmetric covariance."""
+    per_rank = sum(shape) - len(shape) + 1
+    k, j = len(expert_ranks), n_outputs
+    gate = (k - 1) * (gate_rank * per_rank + 1)
+    experts = sum(j * (r * per_rank + 1) for r in expert_ranks)
+    return int(gate + experts + k * j * (j + 1) // 2)
+
+
 def output_scale(Y: NDArray) -> float:
     scale = float(np.mean(np.var(Y, axis=0)))
     return scale if scale > 0 else 1.0
-
-
-def initial_responsibilities(
-    init: str, k: int, Y: NDArray, labels: NDArray | None, rng: np.random.Generator
-) -> NDArray:
-    n = Y.shape[0]
-    if init == "labels":
-        assert labels is not None
-        return np.eye(k)[labels]
-    if init == "random" or k == 1:
-        return rng.dirichlet(np.ones(k), size=n)
-    std = Y.std(axis=0)
-    Z = (Y - Y.mean(axis=0)) / np.where(std > 0, std, 1.0)
-    with warnings.catch_warnings():
-        # Fewer distinct outputs than experts: k-means says so, EM copes.
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        km = KMeans(n_clusters=k, n_init=1, random_state=int(rng.integers(2**31 - 1)))
-        assign = km.fit_predict(Z)
-    # A little smoothing keeps every expert alive in the first M-step.
-    return 0.9 * np.eye(k)[assign] + 0.1 / k
 
 
 def log_gaussians(Y: NDArray, mu: NDArray, cov: NDArray) -> NDArray:
@@ -77,6 +69,27 @@ def log_gaussians(Y: NDArray, mu: NDArray, cov: NDArray) -> NDArray:
             + j * np.log(2.0 * np.pi)
         )
     return out
+
+
+def linear_parts(s: EMState, Xc: NDArray) -> tuple[NDArray, NDArray]:
+    """Gate logits (n, K) and expert means (K, n, J) of samples ``Xc`` (centred and
+    scaled as the training samples), in one GEMM."""
+    k, j = s.expert_bias.shape
+    dense = np.concatenate(
+        [algebra.dense_weights(s.gate_factors)]
+        + [algebra.dense_weights(f) for f in s.expert_factors]
+    )
+    out = Xc @ dense.T
+    mu = out[:, k:].reshape(len(Xc), k, j).transpose(1, 0, 2)
+    return out[:, :k] + s.gate_bias, mu + s.expert_bias[:, None, :]
+
+
+def sample_log_likelihoods(s: EMState, Xc: NDArray, Y: NDArray) -> NDArray:
+    """``log p(y_n | X_n)`` of every sample (n,) under the parameters of ``s``, no
+    penalty: the held-out score of a fit."""
+    logits, mu = linear_parts(s, Xc)
+    log_joint = log_softmax(logits, axis=1) + log_gaussians(Y, mu, s.cov)
+    return logsumexp(log_joint, axis=1)
 
 
 @dataclass
@@ -187,11 +200,11 @@ class EMProblem:
         return s
 
     def run_em(self, s: EMState, max_iter: int, tol: float, verbose: int) -> None:
-        resp, value = self._e_step(s)
+        resp, value = self.e_step(s)
         s.history = [value]
         for it in range(1, max_iter + 1):
             self._m_step(s, resp)
-            resp, value = self._e_step(s)
+            resp, value = self.e_step(s)
             s.history.append(value)
             if verbose:
                 print(f"EM iteration {it}: penalised log-likelihood {value:.6f}")
@@ -201,16 +214,10 @@ class EMProblem:
 
     def forward(self, s: EMState) -> None:
         """Gate logits and expert means on the training set, in one GEMM."""
-        dense = np.concatenate(
-            [algebra.dense_weights(s.gate_factors)]
-            + [algebra.dense_weights(f) for f in s.expert_factors]
-        )
-        out = self.Xc @ dense.T
-        s.gate_logits = out[:, : self.k] + s.gate_bias
-        s.mu = out[:, self.k :].reshape(self.n, self.k, self.j).transpose(1, 0, 2)
-        s.mu = s.mu + s.expert_bias[:, None, :]
+        s.gate_logits, s.mu = linear_parts(s, self.Xc)
 
-    def _e_step(self, s: EMState) -> tuple[NDArray, float]:
+    def e_step(self, s: EMState) -> tuple[NDArray, float]:
+        """Responsibilities (n, K) and the penalised log-likelihood of ``s``."""
         log_gate = log_softmax(s.gate_logits, axis=1)
         log_joint = log_gate + log_gaussians(self.Y, s.mu, s.cov)
         log_norm = logsumexp(log_joint, axis=1)

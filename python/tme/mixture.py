@@ -18,35 +18,38 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils import check_array, check_random_state
 
 from . import algebra, validation
-from .em import (
-    COLLAPSE_MASS,
-    EMProblem,
-    EMState,
-    initial_responsibilities,
-    log_gaussians,
-    output_scale,
-)
+from .em import COLLAPSE_MASS, log_gaussians, n_free_parameters, output_scale
 from .exceptions import CollapsedExpertWarning
 from .io import FileContent, ModelFile, ModelFileMixin, factor_tensors
+from .selection import FitData, fit_with_choices
+from .starts import STARTS
 
 __all__ = ["MixtureParams", "TensorMixtureOfExperts"]
 
 
-class MixtureParams(NamedTuple):
-    """The checked parameters of one :meth:`TensorMixtureOfExperts.fit`."""
+def _is_auto(value: Any) -> bool:
+    return isinstance(value, str) and value == "auto"
 
-    n_experts: int
-    gate_rank: int
-    expert_ranks: list[int]
+
+class MixtureParams(NamedTuple):
+    """The checked parameters of one :meth:`TensorMixtureOfExperts.fit`; None where
+    the parameter is ``"auto"`` (chosen on held-out samples)."""
+
+    n_experts: int | None
+    gate_rank: int | None
+    expert_ranks: list[int] | None
     gate_alpha: float
     expert_alpha: float
     max_iter: int
     tol: float
     n_init: int
     reg_covar: float
+    max_rank: int
+    max_experts: int
+    validation_fraction: float
 
 
-_INITS = ("auto", "labels", "kmeans", "random")
+_INITS = ("auto", *STARTS)
 
 
 class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
@@ -61,10 +64,14 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     Parameters
     ----------
-    n_experts : int, default=2
-    gate_rank : int, default=1
-    expert_rank : int or sequence of int, default=1
-        One rank for all experts, or one per expert.
+    n_experts : int or "auto", default=2
+        ``"auto"``: 1, 2, ... experts are fitted (at most ``max_experts``) and the
+        number chosen on held-out samples (see Notes); ``n_experts_`` says which.
+    gate_rank : int or "auto", default=1
+        ``"auto"``: chosen on held-out samples up to ``max_rank``.
+    expert_rank : int, sequence of int or "auto", default=1
+        One rank for all experts, one per expert, or ``"auto"``: a rank per
+        expert chosen on held-out samples up to ``max_rank``.
     gate_alpha : float, default=1e-2
     expert_alpha : float, default=1e-2
         Ridge penalty of the experts, on the same scale as
@@ -76,16 +83,26 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     tol : float, default=1e-5
         EM stops when the penalised log-likelihood rises by less than ``tol``
         times its absolute value.
-    init : {"auto", "labels", "kmeans", "random"}, default="auto"
-        Initial responsibilities: ``"labels"`` from ``init_labels`` (one expert
-        per training sample, e.g. the movement performed); ``"kmeans"``: k-means
-        on the standardised outputs; ``"random"``: random soft responsibilities.
+    init : {"auto", "labels", "subspace", "trr", "kmeans", "random"}, default="auto"
+        Initial responsibilities, to which the first M-step fits each expert and
+        the gate (docs/equations.md, "Starts"). ``"labels"``: from
+        ``init_labels`` (one expert per training sample, e.g. the movement
+        performed). ``"trr"``: the paper's start: a tensor ridge regression on
+        all samples, every expert at its weights moved along a random rank-one
+        direction of its own (the symmetry breaker), a uniform gate.
+        ``"subspace"``: the samples projected on the span of that regression's
+        factors (a few dozen features), a vector mixture of experts fitted there
+        from random starts, its responsibilities. ``"kmeans"``: k-means on the
+        standardised outputs. ``"random"``: random soft responsibilities.
         ``"auto"`` is ``"labels"`` when ``init_labels`` is given, else
-        ``"kmeans"``. The first M-step fits each expert and the gate to them.
+        ``"subspace"``, ``"kmeans"`` and ``"trr"`` in turn over the ``n_init``
+        starts (``"kmeans"`` and ``"trr"`` for vector inputs, whose regression
+        spans too few directions for ``"subspace"``).
     n_init : int, default=1
-        Number of data-driven starts; the fit with the highest penalised
-        log-likelihood is kept (``init_used_`` says which). Starts from labels
-        are deterministic, so they run once.
+        Number of data-driven starts. With more than one, each start is fitted
+        on all but ``validation_fraction`` of the samples, the one with the best
+        held-out log-likelihood is kept and refitted on all samples
+        (``init_used_`` says which). Starts from labels run once.
     random_state : int, RandomState instance or None, default=None
     verbose : int, default=0
         Print the penalised log-likelihood of every EM iteration when > 0.
@@ -93,6 +110,13 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         Covariance floor, relative to the mean output variance: every
         ``Sigma_k >= reg_covar * var(Y) * I`` (a fixed conjugate prior term, so
         EM stays monotone).
+    max_rank : int, default=3
+        Largest rank an ``"auto"`` rank may take.
+    max_experts : int, default=8
+        Largest number of experts ``n_experts="auto"`` may take.
+    validation_fraction : float, default=0.2
+        Share of the training samples held out to choose starts, ranks and the
+        number of experts (used only when something is chosen).
 
     Attributes
     ----------
@@ -113,6 +137,15 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     converged_ : bool
     init_used_ : str
         The start that produced the kept fit.
+    n_experts_ : int
+    gate_rank_ : int
+    expert_rank_ : tuple of int
+        The number of experts and the ranks fitted (given or chosen).
+    selection_ : list of dict
+        What a held-out choice tried, in order: one row per candidate with its
+        step, number of experts, ranks, mean held-out log-likelihood per sample
+        and its standard error, BIC on the training part, seconds, and whether
+        it was chosen. Empty when nothing was chosen.
 
     Notes
     -----
@@ -123,6 +156,17 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     shrink under the penalty and its covariance widens, and no value becomes NaN.
     The expert blocks use an N-free form built from responsibility-weighted
     moments when the input is small (P <= 1024), and the direct form otherwise.
+
+    Choices (several starts, an ``"auto"`` rank or number of experts) are made
+    on held-out samples: the candidates are fitted on all but
+    ``validation_fraction`` of the samples, scored by their mean held-out
+    log-likelihood, and the simplest candidate within one standard error of the
+    best is kept (fewer experts, lower ranks). Ranks are chosen by cutting a fit
+    at ``max_rank`` to its strongest rank-one components, the gate first, then
+    each expert in turn, each cut refined by a few EM iterations before it is
+    scored; experts are counted 1, 2, ... until two in a row fail to improve by
+    one standard error. The choice is then refitted on all samples,
+    warm-started. ``selection_`` lists what was tried.
 
     Examples
     --------
@@ -142,9 +186,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     def __init__(
         self,
-        n_experts: int = 2,
-        gate_rank: int = 1,
-        expert_rank: int | tuple[int, ...] = 1,
+        n_experts: int | str = 2,
+        gate_rank: int | str = 1,
+        expert_rank: int | tuple[int, ...] | str = 1,
         gate_alpha: float = 1e-2,
         expert_alpha: float = 1e-2,
         input_shape: tuple[int, ...] | None = None,
@@ -155,6 +199,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         random_state: Any = None,
         verbose: int = 0,
         reg_covar: float = 1e-6,
+        max_rank: int = 3,
+        max_experts: int = 8,
+        validation_fraction: float = 0.2,
     ) -> None:
         self.n_experts = n_experts
         self.gate_rank = gate_rank
@@ -169,6 +216,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self.random_state = random_state
         self.verbose = verbose
         self.reg_covar = reg_covar
+        self.max_rank = max_rank
+        self.max_experts = max_experts
+        self.validation_fraction = validation_fraction
 
     def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
         tags = super().__sklearn_tags__()
@@ -196,9 +246,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         -------
         self : TensorMixtureOfExperts
         """
-        (k, gate_rank, ranks, gate_alpha, expert_alpha, max_iter, tol, n_init, reg) = (
-            self._checked_params()
-        )
+        p = self._checked_params()
         X2, y = validation.validate_X(
             self, X, fit=True, y=y, multi_output=True, y_numeric=True
         )
@@ -206,42 +254,30 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self._y_ndim = Y.ndim
         Y = Y.reshape(Y.shape[0], -1)
         n = X2.shape[0]
-        if n < k:
+        k_min = 1 if p.n_experts is None else p.n_experts
+        if n < k_min:
             raise ValueError(
-                f"TensorMixtureOfExperts with n_experts={k} needs at least {k} "
-                f"samples; found n_samples={n}" + (" (1 sample)" if n == 1 else "")
+                f"TensorMixtureOfExperts with n_experts={k_min} needs at least "
+                f"{k_min} samples; found n_samples={n}"
+                + (" (1 sample)" if n == 1 else "")
             )
+        labels = self._checked_labels(init_labels, n, p.n_experts)
         init = self.init
-        labels = None
-        if init_labels is not None:
-            labels = np.asarray(init_labels)
-            if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
-                raise ValueError(
-                    f"init_labels must be {n} integers (one expert per sample); "
-                    f"found shape {labels.shape} and dtype {labels.dtype}"
-                )
-            if labels.min() < 0 or labels.max() >= k:
-                raise ValueError(
-                    f"init_labels must lie in [0, {k}); found values in "
-                    f"[{labels.min()}, {labels.max()}]"
-                )
-            if init == "auto":
-                init = "labels"
-        elif init == "labels":
-            raise ValueError('init="labels" needs init_labels; found None')
-        if init == "auto":
-            init = "kmeans"
+        if init == "auto" and labels is not None:
+            init = "labels"
 
         shape = tuple(self.input_shape_)
+        k_cap = p.max_experts if p.n_experts is None else p.n_experts
         validation.check_file_caps(
             "TensorMixtureOfExperts",
             "tme",
             shape,
-            k,
+            k_cap,
             Y.shape[1],
-            gate_rank,
-            ranks,
-            f"n_experts={k}, gate_rank={gate_rank}, expert_rank={self.expert_rank!r}",
+            p.max_rank if p.gate_rank is None else p.gate_rank,
+            [max(p.expert_ranks or [p.max_rank])] * k_cap,
+            f"n_experts={self.n_experts!r}, gate_rank={self.gate_rank!r}, "
+            f"expert_rank={self.expert_rank!r}",
         )
         # Data whose squares leave float64 are fitted divided by powers of two
         # (exact), with the penalties that make the two problems the same: the gate
@@ -250,39 +286,25 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         ex, ey = validation.scale_exponent(X2), validation.scale_exponent(Y)
         X2, Y = np.ldexp(X2, -ex), np.ldexp(Y, -ey)
         mean = X2.mean(axis=0)
-        Xc = X2 - mean
-        problem = EMProblem(
-            Xc=Xc,
-            unfolded=algebra.unfoldings(Xc, shape),
+        data = FitData(
+            Xc=X2 - mean,
             Y=Y,
             shape=shape,
-            gate_rank=gate_rank,
-            ranks=ranks,
-            gate_alpha=validation.rescaled_penalty(gate_alpha, -ex, len(shape), 0),
+            gate_alpha=validation.rescaled_penalty(p.gate_alpha, -ex, len(shape), 0),
             expert_alpha=validation.rescaled_penalty(
-                expert_alpha, ey - ex, len(shape), 2 * ey
+                p.expert_alpha, ey - ex, len(shape), 2 * ey
             ),
-            eps=reg * n * output_scale(Y),
-            # each density of y is 2**(-J ey) times that of the fitted outputs
-            log_offset=-n * Y.shape[1] * ey * np.log(2.0),
+            reg=p.reg_covar,
+            output_scale=output_scale(Y),
+            log2_y=ey,
         )
-        rs = check_random_state(self.random_state)
-        starts = 1 if init == "labels" else n_init
-        best: EMState | None = None
-        for start in range(starts):
-            rng = np.random.default_rng(rs.randint(2**31 - 1))
-            resp = initial_responsibilities(init, k, Y, labels, rng)
-            state = problem.start(resp, rng)
-            state.init_used = (
-                init if starts == 1 else f"{init} (start {start + 1} of {starts})"
-            )
-            problem.run_em(state, max_iter, tol, self.verbose)
-            if best is None or state.history[-1] > best.history[-1]:
-                best = state
-        assert best is not None
+        best, table = fit_with_choices(
+            data, p, init, labels, check_random_state(self.random_state), self.verbose
+        )
         self.log_likelihood_ = np.asarray(best.history)
         self.converged_ = best.converged
         self.init_used_ = best.init_used
+        self.selection_ = [c.as_dict() for c in table]
         with validation.overflow_checked():
             self._set_fitted(
                 algebra.scaled_factors(best.gate_factors, -ex),
@@ -308,7 +330,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         )
         if not best.converged:
             validation.warn_not_converged(
-                "TensorMixtureOfExperts", max_iter, "EM iterations", tol
+                "TensorMixtureOfExperts", p.max_iter, "EM iterations", p.tol
             )
         if best.collapsed:
             warnings.warn(
@@ -322,11 +344,20 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     def _checked_params(self) -> MixtureParams:
         """The constructor's parameters, each checked with a clear ValueError."""
-        k = validation.check_int("n_experts", self.n_experts, 1)
+        max_rank = validation.check_int("max_rank", self.max_rank, 1)
+        max_experts = validation.check_int("max_experts", self.max_experts, 1)
+        k = None
+        if not _is_auto(self.n_experts):
+            k = validation.check_int("n_experts", self.n_experts, 1)
+        expert_ranks = None
+        if not _is_auto(self.expert_rank):
+            expert_ranks = validation.check_rank("expert_rank", self.expert_rank, k)
         params = MixtureParams(
             n_experts=k,
-            gate_rank=validation.check_rank("gate_rank", self.gate_rank)[0],
-            expert_ranks=validation.check_rank("expert_rank", self.expert_rank, k),
+            gate_rank=None
+            if _is_auto(self.gate_rank)
+            else validation.check_rank("gate_rank", self.gate_rank)[0],
+            expert_ranks=expert_ranks,
             gate_alpha=validation.check_float(
                 "gate_alpha", self.gate_alpha, 0.0, strict=False
             ),
@@ -339,10 +370,46 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             reg_covar=validation.check_float(
                 "reg_covar", self.reg_covar, 0.0, strict=True
             ),
+            max_rank=max_rank,
+            max_experts=max_experts,
+            validation_fraction=validation.check_float(
+                "validation_fraction", self.validation_fraction, 0.0, strict=True
+            ),
         )
+        if params.validation_fraction >= 1.0:
+            raise ValueError(
+                "validation_fraction must lie in (0, 1); found "
+                f"{self.validation_fraction!r}"
+            )
         if self.init not in _INITS:
             raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
         return params
+
+    def _checked_labels(
+        self, init_labels: ArrayLike | None, n: int, k: int | None
+    ) -> NDArray | None:
+        """``init_labels`` as n integers in [0, k), or None; ValueError otherwise."""
+        if init_labels is None:
+            if self.init == "labels":
+                raise ValueError('init="labels" needs init_labels; found None')
+            return None
+        if k is None:
+            raise ValueError(
+                "n_experts='auto' chooses the number of experts, and init_labels "
+                "fix it; pass n_experts=max(init_labels) + 1 or no init_labels"
+            )
+        labels = np.asarray(init_labels)
+        if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
+            raise ValueError(
+                f"init_labels must be {n} integers (one expert per sample); "
+                f"found shape {labels.shape} and dtype {labels.dtype}"
+            )
+        if labels.min() < 0 or labels.max() >= k:
+            raise ValueError(
+                f"init_labels must lie in [0, {k}); found values in "
+                f"[{labels.min()}, {labels.max()}]"
+            )
+        return labels
 
     def _set_fitted(
         self,
@@ -361,6 +428,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self.covariances_ = covariances
         self.input_mean_ = mean
         self.n_iter_ = n_iter
+        self.n_experts_ = len(expert_factors)
+        self.gate_rank_ = int(gate_factors[0].shape[1])
+        self.expert_rank_ = tuple(int(f[0].shape[1]) for f in expert_factors)
         self._gate_weights = algebra.dense_weights(gate_factors)  # (K, P)
         self._expert_weights = np.stack(
             [algebra.dense_weights(f) for f in expert_factors]
@@ -398,6 +468,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         )
         self.converged_ = bool(info.get("converged", False))
         self.init_used_ = str(info.get("init", "file"))
+        self.selection_ = []  # what a fit tried is not kept in the file
         k = range(m.n_experts)
         self._set_fitted(
             m.factors("gate"),
@@ -540,12 +611,12 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         differences between classes are identifiable); each expert counts its
         n_outputs tensors and biases and a symmetric covariance.
         """
-        shape = self.input_shape_
-        per_rank = sum(shape) - len(shape) + 1
-        k, j = self.expert_bias_.shape
-        gate = (k - 1) * (self.gate_factors_[0].shape[1] * per_rank + 1)
-        experts = sum(j * (f[0].shape[1] * per_rank + 1) for f in self.expert_factors_)
-        return int(gate + experts + k * j * (j + 1) // 2)
+        return n_free_parameters(
+            tuple(self.input_shape_),
+            self.gate_factors_[0].shape[1],
+            [f[0].shape[1] for f in self.expert_factors_],
+            self.expert_bias_.shape[1],
+        )
 
     def bic(self, X: ArrayLike, y: ArrayLike) -> float:
         """Bayesian information criterion ``-2 log L + n_params log N``; lower is
