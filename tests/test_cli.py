@@ -98,7 +98,7 @@ def test_bad_inputs_are_one_line(tmp_path, data, capsys):
     assert main(["fit", str(path), "-o", str(tmp_path / "m"), "--y-key", "nope"]) == 2
     assert "expected an array named 'nope'" in capsys.readouterr().err
     assert main(["fit", str(path), "-o", str(tmp_path / "m"), "--rank", "0"]) == 2
-    assert "rank must be an integer >= 1; found 0" in capsys.readouterr().err
+    assert "rank must be an integer >= 1 or 'auto'; found '0'" in capsys.readouterr().err
     model = tmp_path / "m.tme"
     assert main(["fit", str(path), "-o", str(model), "--model", "trr", "--quiet"]) == 0
     wrong = tmp_path / "wrong.npy"
@@ -618,3 +618,48 @@ def test_latency_figure_is_log_scaled_with_percentiles(tmp_path, monkeypatch):
     assert lo < np.percentile(latency, 50) / 1000 and hi > 4000  # all on the chart
     for fig in figures:
         fig.clear()
+
+
+def test_fit_with_auto_ranks_and_experts_prints_what_it_tried(tmp_path, data, capsys):
+    path, *_ = data
+    model = tmp_path / "auto.tme"
+    args = ["fit", str(path), "-o", str(model), "--model", "tme", "--rank", "auto"]
+    args += ["--experts", "auto", "--max-experts", "3", "--max-rank", "2"]
+    assert main([*args, "--max-iter", "15"]) == 0
+    out = capsys.readouterr().out
+    fitted = tme.load(model)
+    table = [ln for ln in out.splitlines() if ln.startswith("| ")]
+    # header, then one row per candidate: the numbers of experts, then the ranks
+    assert table[0].startswith("| step | experts | gate rank | expert ranks |")
+    steps = [row.split("|")[1].strip() for row in table[2:]]
+    assert steps[0] == "experts" and "largest ranks" in steps
+    chosen_k = [
+        r for r in table[2:] if r.split("|")[1].strip() == "experts" and "yes" in r
+    ]
+    assert len(chosen_k) == 1
+    assert int(chosen_k[0].split("|")[2]) == fitted.n_experts_
+    assert (
+        f"chosen: {fitted.n_experts_} expert(s), gate rank 1, expert ranks "
+        f"{list(fitted.expert_rank_)}" in out
+    )
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--model", "trr", "--rank", "auto"], "choices of --model tme"),
+        (
+            ["--model", "tme", "--experts", "auto", "--labels-key", "labels"],
+            "init labels fix it",
+        ),
+        (["--model", "tme", "--rank", "two"], "must be an integer >= 1 or 'auto'"),
+        (["--model", "tme", "--validation-fraction", "1"], "between 0 and 1"),
+    ],
+)
+def test_fit_auto_options_refused_with_one_line(tmp_path, data, capsys, extra, message):
+    path, *_ = data
+    code = main(["fit", str(path), "-o", str(tmp_path / "m.tme"), *extra])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert not (tmp_path / "m.tme").exists()

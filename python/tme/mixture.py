@@ -261,7 +261,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 f"{k_min} samples; found n_samples={n}"
                 + (" (1 sample)" if n == 1 else "")
             )
-        labels = self._checked_labels(init_labels, n, p.n_experts)
+        labels = validation.check_init_labels(init_labels, n, p.n_experts, self.init)
         init = self.init
         if init == "auto" and labels is not None:
             init = "labels"
@@ -384,32 +384,6 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         if self.init not in _INITS:
             raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
         return params
-
-    def _checked_labels(
-        self, init_labels: ArrayLike | None, n: int, k: int | None
-    ) -> NDArray | None:
-        """``init_labels`` as n integers in [0, k), or None; ValueError otherwise."""
-        if init_labels is None:
-            if self.init == "labels":
-                raise ValueError('init="labels" needs init_labels; found None')
-            return None
-        if k is None:
-            raise ValueError(
-                "n_experts='auto' chooses the number of experts, and init_labels "
-                "fix it; pass n_experts=max(init_labels) + 1 or no init_labels"
-            )
-        labels = np.asarray(init_labels)
-        if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
-            raise ValueError(
-                f"init_labels must be {n} integers (one expert per sample); "
-                f"found shape {labels.shape} and dtype {labels.dtype}"
-            )
-        if labels.min() < 0 or labels.max() >= k:
-            raise ValueError(
-                f"init_labels must lie in [0, {k}); found values in "
-                f"[{labels.min()}, {labels.max()}]"
-            )
-        return labels
 
     def _set_fitted(
         self,

@@ -12,7 +12,9 @@ all the training samples, warm-started from its held-out fit, as scikit-learn's
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -29,6 +31,7 @@ __all__ = [
     "Selector",
     "fit_with_choices",
     "one_standard_error_choice",
+    "reporting",
     "truncated",
 ]
 
@@ -38,6 +41,33 @@ _TRUNCATED_ITER = 5
 #: Numbers of experts that fail in a row to beat the best by one standard error
 #: before the search over the number of experts stops.
 _EXPERT_PATIENCE = 2
+
+
+#: Who hears of each candidate as it is scored (see :func:`reporting`).
+_LISTENER: ContextVar[Callable[[Candidate], None] | None] = ContextVar(
+    "tme_candidate_listener", default=None
+)
+
+
+@contextmanager
+def reporting(listener: Callable[[Candidate], None]) -> Iterator[None]:
+    """Within the block, every fit that chooses on held-out samples calls
+    ``listener(candidate)`` after scoring each candidate (the command line's
+    progress bar listens so).
+
+    Examples
+    --------
+    >>> seen = []
+    >>> with reporting(seen.append):
+    ...     pass
+    >>> seen
+    []
+    """
+    token = _LISTENER.set(listener)
+    try:
+        yield
+    finally:
+        _LISTENER.reset(token)
 
 
 @dataclass(frozen=True)
@@ -363,6 +393,7 @@ def fit_with_choices(
             f"{n_valid} and {n - n_valid}"
         )
     order = rs.permutation(n)
+    progress = progress or _LISTENER.get()
     sel = Selector(
         data,
         np.sort(order[n_valid:]),

@@ -376,3 +376,32 @@ def check_finite_parameters(
             f"{what}: the fitted {', '.join(bad)} overflow float64 ({limit}); "
             "rescale the data"
         )
+
+
+def check_init_labels(
+    init_labels: Any, n: int, k: int | None, init: str
+) -> NDArray | None:
+    """``init_labels`` of a mixture fit as n integers in [0, k) (None when not
+    given); a ValueError that says what was expected otherwise. ``k`` is None when
+    the number of experts is to be chosen, which labels would fix."""
+    if init_labels is None:
+        if init == "labels":
+            raise ValueError('init="labels" needs init_labels; found None')
+        return None
+    if k is None:
+        raise ValueError(
+            "n_experts='auto' chooses the number of experts, and init_labels "
+            "fix it; pass n_experts=max(init_labels) + 1 or no init_labels"
+        )
+    labels = np.asarray(init_labels)
+    if labels.shape != (n,) or not np.issubdtype(labels.dtype, np.integer):
+        raise ValueError(
+            f"init_labels must be {n} integers (one expert per sample); "
+            f"found shape {labels.shape} and dtype {labels.dtype}"
+        )
+    if labels.min() < 0 or labels.max() >= k:
+        raise ValueError(
+            f"init_labels must lie in [0, {k}); found values in "
+            f"[{labels.min()}, {labels.max()}]"
+        )
+    return labels

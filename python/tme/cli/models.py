@@ -17,6 +17,7 @@ import numpy as np
 from .. import io
 from ..exceptions import ModelFormatError, TmeError
 from ..files import check_output_path, write_atomic
+from .choices import candidate_bound, candidate_table, showing_candidates
 from .inputs import (
     check_input_file,
     check_values,
@@ -30,7 +31,9 @@ from .parsing import (
     SEED_HELP,
     CliError,
     add_subcommand,
+    fraction,
     int_at_least,
+    int_at_least_or_auto,
     non_negative_float,
     one_line,
     random_seed,
@@ -103,7 +106,7 @@ def check_fit_data(
             f"{l_where} holds {labels.min()}; expected expert numbers 0, 1, ..."
         )
     top = int(labels.max())
-    if top >= args.experts:
+    if args.experts != "auto" and top >= args.experts:
         raise CliError(
             f"{l_where} go from 0 to {top} ({len(np.unique(labels))} distinct "
             f"values), but --experts is {args.experts}; each init label is an "
@@ -125,6 +128,16 @@ def fit_command(args: argparse.Namespace) -> int:
         raise CliError(
             f"--labels and --labels-key give the init labels of --model tme; "
             f"found --model {args.model}"
+        )
+    if args.model != "tme" and "auto" in (args.rank, args.gate_rank, args.experts):
+        raise CliError(
+            "--rank, --gate-rank and --experts auto are choices of --model tme; "
+            f"found --model {args.model}: pass an integer --rank"
+        )
+    if args.experts == "auto" and (args.labels or args.labels_key):
+        raise CliError(
+            "--experts auto chooses the number of experts and init labels fix it; "
+            "pass --experts N (one per label) or no labels"
         )
     X = read_input(args.data, args.x_key, FIT_FORMATS)
     y = read_input(args.targets or args.data, args.y_key, FIT_FORMATS)
@@ -151,6 +164,9 @@ def fit_command(args: argparse.Namespace) -> int:
             gate_alpha=args.alpha,
             expert_alpha=args.alpha,
             n_init=args.n_init,
+            max_rank=args.max_rank,
+            max_experts=args.max_experts,
+            validation_fraction=args.validation_fraction,
             **common,
         )
         fit_kwargs = {"init_labels": labels}
@@ -159,11 +175,22 @@ def fit_command(args: argparse.Namespace) -> int:
         est = cls(rank=args.rank, alpha=args.alpha, **common)
         fit_kwargs = {}
     start = time.perf_counter()
+    bound = candidate_bound(args) if args.model == "tme" else 0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        est.fit(X, y, **fit_kwargs)
+        if bound:
+            with showing_candidates(bound, args.quiet):
+                est.fit(X, y, **fit_kwargs)
+        else:
+            est.fit(X, y, **fit_kwargs)
     seconds = time.perf_counter() - start
     path = est.save(args.output)
+    if not args.quiet and getattr(est, "selection_", None):
+        print(candidate_table(est.selection_))
+        print(
+            f"chosen: {est.n_experts_} expert(s), gate rank {est.gate_rank_}, "
+            f"expert ranks {list(est.expert_rank_)} (refitted on all samples)"
+        )
     if not args.quiet:
         print(
             f"fitted {KINDS[args.model]} on {len(X)} samples of shape "
@@ -315,20 +342,45 @@ def add_model_commands(sub: Any) -> None:
         "(default: the shape of X's samples)",
     )
     positive = int_at_least(1)
+    positive_or_auto = int_at_least_or_auto(1)
     fit_parser.add_argument(
-        "--rank", type=positive, default=1, help="rank of the experts (default: 1)"
+        "--rank",
+        type=positive_or_auto,
+        default=1,
+        help="rank of the experts, or auto: one per expert chosen on held-out "
+        "samples (auto for tme only; default: 1)",
     )
     fit_parser.add_argument(
         "--gate-rank",
-        type=positive,
+        type=positive_or_auto,
         default=1,
-        help="rank of the gate (tme; default: 1)",
+        help="rank of the gate, or auto (tme; default: 1)",
     )
     fit_parser.add_argument(
         "--experts",
-        type=positive,
+        type=positive_or_auto,
         default=2,
-        help="number of experts (tme; default: 2); with init labels, one per label",
+        help="number of experts, or auto: chosen on held-out samples (tme; "
+        "default: 2); with init labels, one per label",
+    )
+    fit_parser.add_argument(
+        "--max-rank",
+        type=positive,
+        default=3,
+        help="largest rank an auto rank may take (tme; default: 3)",
+    )
+    fit_parser.add_argument(
+        "--max-experts",
+        type=positive,
+        default=8,
+        help="largest number of experts --experts auto may take (tme; default: 8)",
+    )
+    fit_parser.add_argument(
+        "--validation-fraction",
+        type=fraction,
+        default=0.2,
+        help="share of the samples held out to choose starts, ranks and experts "
+        "(tme; default: 0.2)",
     )
     fit_parser.add_argument(
         "--alpha",
@@ -340,7 +392,8 @@ def add_model_commands(sub: Any) -> None:
         "--n-init",
         type=positive,
         default=1,
-        help="EM restarts, the best kept (tme; default: 1)",
+        help="EM starts; with more than one, the best on held-out samples is "
+        "kept and refitted on all (tme; default: 1)",
     )
     fit_parser.add_argument(
         "--max-iter",

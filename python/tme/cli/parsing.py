@@ -18,7 +18,9 @@ __all__ = [
     "Parser",
     "UsageError",
     "add_subcommand",
+    "fraction",
     "int_at_least",
+    "int_at_least_or_auto",
     "non_negative_float",
     "one_line",
     "random_seed",
@@ -102,6 +104,23 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def int_at_least_or_auto(minimum: int) -> Callable[[str], int | str]:
+    """An argparse ``type=`` for an integer option >= ``minimum``, or ``auto``."""
+    integer = int_at_least(minimum)
+
+    def parse(text: str) -> int | str:
+        if text == "auto":
+            return text
+        try:
+            return integer(text)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer >= {minimum} or 'auto'; found {text!r}"
+            ) from None
+
+    return parse
+
+
 def random_seed(text: str) -> int:
     """An argparse ``type=`` for a random seed, as numpy accepts it."""
     try:
@@ -111,6 +130,19 @@ def random_seed(text: str) -> int:
     if value is None or not 0 <= value <= SEED_MAX:
         raise argparse.ArgumentTypeError(
             f"must be an integer from 0 to {SEED_MAX}; found {text!r}"
+        )
+    return value
+
+
+def fraction(text: str) -> float:
+    """An argparse ``type=`` for a number strictly between 0 and 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(
+            f"must be a number between 0 and 1 (both excluded); found {text!r}"
         )
     return value
 

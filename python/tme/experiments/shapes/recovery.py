@@ -36,7 +36,8 @@ class ModelFit:
     Attributes
     ----------
     protocol : str
-        ``"true-assignments"`` or ``"data-driven"``.
+        One of ``PROTOCOLS``: ``"true-assignments"``, ``"trr-start"`` or
+        ``"data-driven"``.
     model : str
         ``"ME"`` (vector mixture of experts) or ``"TME"``.
     gate_rank, expert_rank : int or None
@@ -207,6 +208,10 @@ def _match(
     return np.asarray(best, dtype=np.intp)
 
 
+#: ``init`` of each protocol but the data-driven one (``settings.data_driven_init``).
+_INIT_OF = {"true-assignments": "labels", "trr-start": "trr"}
+
+
 def fit_one(
     data: ShapesData,
     model: str,
@@ -229,7 +234,7 @@ def fit_one(
         expert_alpha=settings.alpha,
         input_shape=None,
         max_iter=settings.max_iter,
-        init="labels" if true_start else settings.data_driven_init,
+        init=_INIT_OF.get(protocol, settings.data_driven_init),
         n_init=settings.n_init,
         random_state=settings.seed,
     )

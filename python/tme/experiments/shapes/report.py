@@ -122,8 +122,10 @@ def describe(result: ShapesResult) -> str:
             f"noise {s.noise:g}, alpha {s.alpha:g}, "
             f"seed {s.seed}; gate = cross, experts = disk, T-shape.",
             "Protocol true-assignments: EM started from the TRUE expert of every "
-            "sample (init_labels), as the authors' code does. Protocol data-driven: "
-            f"init={s.data_driven_init!r}, n_init={s.n_init}.",
+            "sample (init_labels), as the authors' code does. Protocol trr-start: "
+            f"init='trr' (the paper's start), n_init={s.n_init}. Protocol "
+            f"data-driven: init={s.data_driven_init!r}, n_init={s.n_init}. "
+            "Several starts are chosen on held-out samples.",
             f"Experts matched to the truth by {s.matching}; gate compared "
             "through V1 - V0 (data logits (0, <cross, X>), so V1 - V0 should be "
             "the cross). RMSE per pixel.",

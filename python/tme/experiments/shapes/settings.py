@@ -23,12 +23,14 @@ __all__ = [
 GATE_SHAPE = "cross"
 #: Expert images, expert 0 then expert 1.
 EXPERT_SHAPES = ("disk", "t_shape")
-#: Initialisation protocols (docs/reproduction.md, "2-D shapes").
-PROTOCOLS = ("true-assignments", "data-driven")
+#: Initialisation protocols (docs/reproduction.md, "2-D shapes"): the true expert
+#: of every sample (the authors' code), the TRR start (the paper), and the
+#: data-driven default.
+PROTOCOLS = ("true-assignments", "trr-start", "data-driven")
 #: How fitted experts are matched to the true ones.
 MATCHINGS = ("gate-mass", "min-rmse")
 #: ``init`` of the data-driven protocol.
-DATA_DRIVEN_INITS = ("kmeans", "random")
+DATA_DRIVEN_INITS = ("auto", "subspace", "kmeans", "random")
 #: Samples per expert of the sample-size sweep: dense around the number of CP
 #: parameters of a rank-2 64 x 64 expert (2 * (64 + 64) = 256), where the error peaks.
 SWEEP_SIZES = (50, 100, 200, 300, 400, 500, 750, 1000)
@@ -55,13 +57,14 @@ class ShapesSettings:
         (gate rank, expert rank) pairs to fit instead of ``ranks x ranks``.
     include_me : bool, default=True
         Also fit the vector ME.
-    protocols : tuple of {"true-assignments", "data-driven"}
-        Initialisation protocols; ``"true-assignments"`` starts EM from the true
-        expert of every sample.
+    protocols : tuple of {"true-assignments", "trr-start", "data-driven"}
+        Initialisation protocols: ``"true-assignments"`` starts EM from the true
+        expert of every sample, ``"trr-start"`` with ``init="trr"``,
+        ``"data-driven"`` with ``init=data_driven_init``.
     n_init : int, default=5
-        Restarts of the data-driven protocol (the true-assignments start is
-        deterministic and runs once).
-    data_driven_init : {"kmeans", "random"}, default="kmeans"
+        Starts of the trr-start and data-driven protocols, chosen on held-out
+        samples (the true-assignments start is deterministic and runs once).
+    data_driven_init : {"auto", "subspace", "kmeans", "random"}, default="auto"
         ``init`` of the data-driven protocol.
     matching : {"gate-mass", "min-rmse"}, default="gate-mass"
         How fitted experts are matched to the true ones.
@@ -105,7 +108,7 @@ class ShapesSettings:
     include_me: bool = True
     protocols: tuple[str, ...] = PROTOCOLS
     n_init: int = 5
-    data_driven_init: str = "kmeans"
+    data_driven_init: str = "auto"
     matching: str = "gate-mass"
     max_iter: int = 100
     seed: int | None = 0
