@@ -98,7 +98,9 @@ def test_bad_inputs_are_one_line(tmp_path, data, capsys):
     assert main(["fit", str(path), "-o", str(tmp_path / "m"), "--y-key", "nope"]) == 2
     assert "expected an array named 'nope'" in capsys.readouterr().err
     assert main(["fit", str(path), "-o", str(tmp_path / "m"), "--rank", "0"]) == 2
-    assert "rank must be an integer >= 1 or 'auto'; found '0'" in capsys.readouterr().err
+    assert (
+        "rank must be an integer >= 1 or 'auto'; found '0'" in capsys.readouterr().err
+    )
     model = tmp_path / "m.tme"
     assert main(["fit", str(path), "-o", str(model), "--model", "trr", "--quiet"]) == 0
     wrong = tmp_path / "wrong.npy"

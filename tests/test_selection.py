@@ -11,33 +11,14 @@ import tme
 from _tolerance import gamma
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import GridSearchCV
+from tme.datasets import make_cp_mixture
 from tme.em import EMState
 from tme.selection import FitData, one_standard_error_choice, truncated
 from tme.starts import initial_responsibilities, regression_mixture, subspace_basis
 
 
 def cp_mixture(rng, n, shape, gate_rank, expert_ranks, noise=0.05):
-    """Samples of a TME with random CP gate and experts (one output), the expert
-    of each sample the gate's most probable class; returns X, y, labels."""
-    k = len(expert_ranks)
-    X = rng.normal(size=(n, *shape))
-    flat = X.reshape(n, -1)
-
-    def cp(rank):
-        out = np.zeros(shape)
-        for _ in range(rank):
-            term = np.ones(())
-            for i in shape:
-                term = np.multiply.outer(term, rng.normal(size=i))
-            out += term
-        return out.reshape(-1) / np.sqrt(rank)
-
-    # class 0's gate tensor is zero, so the gate's differences have gate_rank
-    gate = np.stack([cp(gate_rank) * (c > 0) for c in range(k)])
-    experts = np.stack([cp(r) for r in expert_ranks])
-    labels = np.argmax(flat @ gate.T, axis=1)
-    y = np.einsum("np,np->n", flat, experts[labels])
-    return X, y + noise * y.std() * rng.normal(size=n), labels
+    return make_cp_mixture(n, shape, expert_ranks, gate_rank, noise, random_state=rng)
 
 
 def agreement(a, b, k):

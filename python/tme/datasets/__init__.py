@@ -1,8 +1,10 @@
-"""Data sets: the 2-D shape images and their TME generator (:mod:`.shapes`), the
-tactile-myography simulator (:mod:`.tmg`) and recording files (:mod:`.recordings`)."""
+"""Data sets: the 2-D shape images and their TME generator (:mod:`.shapes`), random
+CP mixtures (:mod:`.cp`), the tactile-myography simulator (:mod:`.tmg`) and
+recording files (:mod:`.recordings`)."""
 
 from __future__ import annotations
 
+from .cp import make_cp_mixture
 from .recordings import load_recording, save_recording
 from .shapes import SHAPES, make_tme_data, shape_image
 from .tmg import (
@@ -36,6 +38,7 @@ __all__ = [
     "TMGParameters",
     "load_recording",
     "lowpass",
+    "make_cp_mixture",
     "make_tme_data",
     "preprocess",
     "save_recording",
