@@ -60,6 +60,11 @@ _TRR_SWEEPS = 30
 #: ``"subspace"`` (closed-form M-steps in a few dozen dimensions: cheap).
 _SUBSPACE_STARTS = 20
 _SUBSPACE_ITER = 200
+#: Rank of the TRR whose factor spans ``"subspace"`` projects on, whatever the
+#: experts' ranks: two directions per mode and output tell regimes apart while each
+#: stays well estimated (on the 64 x 64 shapes, ranks 1 and 3 gave worse starts:
+#: 58-76 % and 65-75 % of the samples assigned right, against 74-80 % at rank 2).
+_SUBSPACE_RANK = 2
 #: Most directions kept per mode by ``"subspace"``, and in all (the product).
 _SUBSPACE_MODE_CAP = 8
 _SUBSPACE_TOTAL_CAP = 64
@@ -80,10 +85,11 @@ def initial_responsibilities(
         return rng.dirichlet(np.ones(k), size=problem.n)
     if init == "kmeans":
         return _kmeans(problem.Y, k, rng)
-    factors, bias = _trr(problem, np.ones(problem.n), rng)
     if init == "trr":
+        factors, bias = _trr(problem, max(problem.ranks), rng)
         resp = _perturbed_trr(problem, factors, bias, rng)
     else:
+        factors, _ = _trr(problem, _SUBSPACE_RANK, rng)
         resp = _subspace(problem, factors, rng)
     return _smoothed(resp)
 
@@ -105,12 +111,11 @@ def _smoothed(resp: NDArray) -> NDArray:
 
 
 def _trr(
-    problem: EMProblem, weights: NDArray, rng: np.random.Generator
+    problem: EMProblem, rank: int, rng: np.random.Generator
 ) -> tuple[list[NDArray], NDArray]:
-    """One CP ridge per output on the weighted samples, at the largest expert rank
-    but at least 2 (so that ``"subspace"`` has two directions per mode): factors
-    (J, R, I_d) per mode and biases (J,)."""
-    rank = max(2, *problem.ranks)
+    """One CP ridge per output on all samples at ``rank``: factors (J, R, I_d) per
+    mode and biases (J,)."""
+    weights = np.ones(problem.n)
     targets = problem.Y.T.copy()  # (J, n)
     factors = blocks.cross_moment_start(
         problem.Xc, targets, weights, problem.shape, rank, rng
