@@ -181,6 +181,7 @@ def truncated(
         experts,
         state.expert_bias.copy(),
         state.cov.copy(),
+        init_used=state.init_used,
     )
 
 

@@ -36,10 +36,14 @@ def candidate_bound(args: argparse.Namespace) -> int:
     7
     """
     starts = args.n_init if args.n_init > 1 else 0
-    per_fit = max(1, starts)
+    per_fit = starts + 1  # a row per start, and one for the fit kept
     k = args.max_experts if args.experts == "auto" else args.experts
-    total = args.max_experts * per_fit if args.experts == "auto" else starts
-    if "auto" in (args.rank, args.gate_rank):
+    ranks_auto = "auto" in (args.rank, args.gate_rank)
+    if args.experts == "auto":
+        total = args.max_experts * per_fit
+    else:
+        total = 0 if ranks_auto else starts
+    if ranks_auto:
         total += per_fit
         total += args.max_rank * (args.gate_rank == "auto")
         total += args.max_rank * k * (args.rank == "auto")
