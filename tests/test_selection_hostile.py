@@ -470,16 +470,21 @@ def test_constant_targets(data, init):
 # -------------------------------------------------------------- huge magnitudes
 
 
-@pytest.mark.parametrize("init", ["subspace", "trr"])
-def test_huge_inputs_and_outputs_with_auto_ranks(data, init):
-    X, y = data
-    kw = {
+def auto_rank_params(init):
+    """Small fits with automatic expert ranks from the start ``init``."""
+    return {
         "expert_rank": "auto",
         "init": init,
         "max_rank": 2,
         "max_iter": 15,
         "random_state": 0,
     }
+
+
+@pytest.mark.parametrize("init", ["subspace", "trr"])
+def test_huge_inputs_and_outputs_with_auto_ranks(data, init):
+    X, y = data
+    kw = auto_rank_params(init)
     big_x = fit_quietly(TME(**kw), X * 1e200, np.c_[y, 2 * y])
     assert np.isfinite(big_x.predict(X * 1e200)).all()
     assert np.isfinite([r["held_out"] for r in big_x.selection_]).all()
@@ -499,11 +504,7 @@ def test_power_of_two_rescaling_is_exact_for_the_choices(data, init):
     X = np.ldexp(X, 1 - np.frexp(np.abs(X).max())[1])  # max |X| in [1, 2)
     y = np.ldexp(y, 1 - np.frexp(np.abs(y).max())[1])
     kw = {
-        "expert_rank": "auto",
-        "init": init,
-        "max_rank": 2,
-        "max_iter": 15,
-        "random_state": 0,
+        **auto_rank_params(init),
         "gate_alpha": 0.0,
         "expert_alpha": 0.0,
         # the relative tol applies to the log-likelihood in the caller's units,
@@ -531,13 +532,18 @@ def test_power_of_two_rescaling_is_exact_for_the_choices(data, init):
 # ------------------------------------------------------------- the command line
 
 
-def test_cli_auto_rank_on_npy_with_targets(tmp_path, data, capsys):
+def npy_fit_args(tmp_path, data, model):
+    """``tme fit`` arguments for X and y saved as .npy files, writing ``model``."""
     X, y = data
     np.save(tmp_path / "X.npy", X)
     np.save(tmp_path / "y.npy", y)
-    model = tmp_path / "m.tme"
     args = ["fit", str(tmp_path / "X.npy"), "--targets", str(tmp_path / "y.npy")]
-    args += ["-o", str(model), "--model", "tme", "--rank", "auto", "--max-rank", "2"]
+    return [*args, "-o", str(model), "--model", "tme"]
+
+
+def test_cli_auto_rank_on_npy_with_targets(tmp_path, data, capsys):
+    model = tmp_path / "m.tme"
+    args = [*npy_fit_args(tmp_path, data, model), "--rank", "auto", "--max-rank", "2"]
     assert main([*args, "--max-iter", "10", "--seed", "0"]) == 0
     out = capsys.readouterr().out
     fitted = tme.load(model)
@@ -547,12 +553,9 @@ def test_cli_auto_rank_on_npy_with_targets(tmp_path, data, capsys):
 
 
 def test_cli_quiet_auto_fit_prints_nothing(tmp_path, data, capsys):
-    X, y = data
-    np.save(tmp_path / "X.npy", X)
-    np.save(tmp_path / "y.npy", y)
     model = tmp_path / "q.tme"
-    args = ["fit", str(tmp_path / "X.npy"), "--targets", str(tmp_path / "y.npy")]
-    args += ["-o", str(model), "--model", "tme", "--rank", "auto", "--experts"]
+    args = npy_fit_args(tmp_path, data, model)
+    args += ["--rank", "auto", "--experts"]
     args += ["auto", "--gate-rank", "auto", "--max-rank", "2", "--max-experts", "3"]
     assert main([*args, "--max-iter", "5", "--seed", "0", "--quiet"]) == 0
     captured = capsys.readouterr()
