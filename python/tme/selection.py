@@ -2,8 +2,10 @@
 experts (docs/equations.md, "Selection").
 
 A fit that chooses anything splits off ``validation_fraction`` of the training
-samples, fits the candidates on the rest, scores each by its mean held-out
-log-likelihood, keeps the smallest candidate within one standard error of the best
+samples, fits the candidates on the rest, scores each on the held-out samples (starts
+and numbers of experts by the mean log-likelihood, ranks by the mean squared error
+of the prediction, which an over-fitted covariance does not swamp), keeps the
+smallest candidate within one standard error of the best
 (the standard error of the best one's per-sample scores), and refits the choice on
 all the training samples, warm-started from its held-out fit, as scikit-learn's
 ``*CV`` estimators refit the best candidate.
@@ -20,9 +22,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import softmax
 
 from . import algebra
-from .em import EMProblem, EMState, n_free_parameters, sample_log_likelihoods
+from .em import (
+    EMProblem,
+    EMState,
+    linear_parts,
+    n_free_parameters,
+    sample_log_likelihoods,
+)
 from .starts import auto_start, initial_responsibilities
 
 __all__ = [
@@ -80,6 +89,7 @@ class Candidate:
     expert_ranks: tuple[int, ...]
     held_out: float
     held_out_se: float
+    held_out_rmse: float
     bic: float
     seconds: float
     chosen: bool = False
@@ -93,6 +103,7 @@ class Candidate:
             "expert_ranks": list(self.expert_ranks),
             "held_out": self.held_out,
             "held_out_se": self.held_out_se,
+            "held_out_rmse": self.held_out_rmse,
             "bic": self.bic,
             "seconds": self.seconds,
             "chosen": self.chosen,
@@ -132,6 +143,18 @@ class FitData:
             # each density of y is 2**(-J ey) times that of the fitted outputs
             log_offset=-n * Y.shape[1] * self.log2_y * np.log(2.0),
         )
+
+    def squared_errors(self, state: EMState, rows: NDArray) -> tuple[NDArray, float]:
+        """Per-sample squared errors of the mixture's mean prediction, summed over
+        the outputs, relative to the square of ``scale``, and ``scale`` (the largest
+        magnitude of y, in the caller's units): relative, so that no square of an
+        error of large data overflows."""
+        logits, mu = linear_parts(state, self.Xc[rows])
+        gate = softmax(logits, axis=1)  # (n, K)
+        pred = np.einsum("nk,knj->nj", gate, mu)
+        top = float(np.abs(self.Y).max()) or 1.0
+        err = np.sum(((pred - self.Y[rows]) / top) ** 2, axis=1)
+        return err, float(np.ldexp(top, self.log2_y))
 
     def scores(self, state: EMState, rows: NDArray) -> NDArray:
         """Per-sample held-out log-likelihoods in the caller's units of y."""
@@ -245,10 +268,18 @@ class Selector:
         return states[best]
 
     def record(
-        self, step: str, state: EMState, ranks: tuple[int, list[int]], t0: float
+        self,
+        step: str,
+        state: EMState,
+        ranks: tuple[int, list[int]],
+        t0: float,
+        by_error: bool = False,
     ) -> NDArray:
-        """Score ``state`` on the held-out samples and add its row to the table."""
+        """Score ``state`` on the held-out samples and add its row to the table.
+        Returns the per-sample scores the choice uses: the log-likelihoods, or with
+        ``by_error`` the negated squared errors."""
         scores = self.data.scores(state, self.valid)
+        errors, scale = self.data.squared_errors(state, self.valid)
         n_par = n_free_parameters(
             self.data.shape, ranks[0], ranks[1], self.data.Y.shape[1]
         )
@@ -261,13 +292,14 @@ class Selector:
                 expert_ranks=tuple(ranks[1]),
                 held_out=float(np.mean(scores)),
                 held_out_se=float(np.std(scores, ddof=1) / np.sqrt(scores.size)),
+                held_out_rmse=scale * float(np.sqrt(np.mean(errors))),
                 bic=float(-2.0 * train_ll + n_par * np.log(len(self.train))),
                 seconds=time.perf_counter() - t0,
             )
         )
         if self.progress is not None:
             self.progress(self.table[-1])
-        return scores
+        return -errors if by_error else scores
 
     def _mark(self, row: int) -> None:
         self.table[row] = replace(self.table[row], chosen=True)
@@ -298,7 +330,9 @@ class Selector:
             for r in range(1, max_rank + 1):
                 t0 = time.perf_counter()
                 cand = self.refine(truncated(state, gate_rank=r), r, ranks)
-                scores.append(self.record("gate rank", cand, (r, ranks), t0))
+                scores.append(
+                    self.record("gate rank", cand, (r, ranks), t0, by_error=True)
+                )
                 rows.append(len(self.table) - 1)
                 states.append(cand)
             i = self.choose(rows, scores)
@@ -314,7 +348,9 @@ class Selector:
                         truncated(state, expert=(e, r)), gate_rank, trial
                     )
                     scores.append(
-                        self.record(f"expert {e} rank", cand, (gate_rank, trial), t0)
+                        self.record(
+                            f"expert {e} rank", cand, (gate_rank, trial), t0, True
+                        )
                     )
                     rows.append(len(self.table) - 1)
                     states.append(cand)

@@ -18,6 +18,7 @@ COLUMNS = (
     "gate rank",
     "expert ranks",
     "held-out log-lik. / sample",
+    "held-out RMSE",
     "BIC (fitted part)",
     "seconds",
     "chosen",
@@ -57,6 +58,7 @@ def _row(c: Candidate) -> list[str]:
         str(c.gate_rank),
         ", ".join(str(r) for r in c.expert_ranks),
         f"{c.held_out:.4f} +- {c.held_out_se:.4f}",
+        f"{c.held_out_rmse:.4g}",
         f"{c.bic:.1f}",
         f"{c.seconds:.2f}",
         "yes" if c.chosen else "",
@@ -69,10 +71,10 @@ def candidate_table(rows: Sequence[dict[str, Any]]) -> str:
     Examples
     --------
     >>> row = dict(step="experts", n_experts=2, gate_rank=1, expert_ranks=[1, 1],
-    ...            held_out=-1.5, held_out_se=0.02, bic=300.0, seconds=0.1,
-    ...            chosen=True)
+    ...            held_out=-1.5, held_out_se=0.02, held_out_rmse=0.25, bic=300.0,
+    ...            seconds=0.1, chosen=True)
     >>> print(candidate_table([row]).splitlines()[2])
-    | experts | 2 | 1 | 1, 1 | -1.5000 +- 0.0200 | 300.0 | 0.10 | yes |
+    | experts | 2 | 1 | 1, 1 | -1.5000 +- 0.0200 | 0.25 | 300.0 | 0.10 | yes |
     """
     from ..experiments.common import markdown_table
 
@@ -84,6 +86,7 @@ def candidate_table(rows: Sequence[dict[str, Any]]) -> str:
             tuple(r["expert_ranks"]),
             r["held_out"],
             r["held_out_se"],
+            r["held_out_rmse"],
             r["bic"],
             r["seconds"],
             r["chosen"],
@@ -105,7 +108,8 @@ def showing_candidates(total: int, quiet: bool) -> Iterator[None]:
             progress(
                 f"{c.step}: {c.n_experts} expert(s), gate rank {c.gate_rank}, "
                 f"expert ranks {list(c.expert_ranks)}: held-out "
-                f"{c.held_out:.4f} +- {c.held_out_se:.4f} per sample, "
+                f"{c.held_out:.4f} +- {c.held_out_se:.4f} per sample, RMSE "
+                f"{c.held_out_rmse:.4g}, "
                 f"{c.seconds:.2f} s"
             )
 
