@@ -29,7 +29,6 @@ import platform  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
-import numpy as np  # noqa: E402
 import tme  # noqa: E402
 from tme.datasets import make_cp_mixture, make_tme_data  # noqa: E402
 from tme.experiments.shapes import true_weights  # noqa: E402
