@@ -84,11 +84,13 @@ def linear_parts(s: EMState, Xc: NDArray) -> tuple[NDArray, NDArray]:
     return out[:, :k] + s.gate_bias, mu + s.expert_bias[:, None, :]
 
 
-def sample_log_likelihoods(s: EMState, Xc: NDArray, Y: NDArray) -> NDArray:
-    """``log p(y_n | X_n)`` of every sample (n,) under the parameters of ``s``, no
+def sample_log_likelihoods(
+    logits: NDArray, mu: NDArray, cov: NDArray, Y: NDArray
+) -> NDArray:
+    """``log p(y_n | X_n)`` of every sample (n,) from the gate logits (n, K), the
+    expert means (K, n, J) and covariances (K, J, J) of :func:`linear_parts`, no
     penalty: the held-out score of a fit."""
-    logits, mu = linear_parts(s, Xc)
-    log_joint = log_softmax(logits, axis=1) + log_gaussians(Y, mu, s.cov)
+    log_joint = log_softmax(logits, axis=1) + log_gaussians(Y, mu, cov)
     return logsumexp(log_joint, axis=1)
 
 

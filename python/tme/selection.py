@@ -144,22 +144,21 @@ class FitData:
             log_offset=-n * Y.shape[1] * self.log2_y * np.log(2.0),
         )
 
-    def squared_errors(self, state: EMState, rows: NDArray) -> tuple[NDArray, float]:
-        """Per-sample squared errors of the mixture's mean prediction, summed over
-        the outputs, relative to the square of ``scale``, and ``scale`` (the largest
-        magnitude of y, in the caller's units): relative, so that no square of an
-        error of large data overflows."""
+    def held_out(self, state: EMState, rows: NDArray) -> tuple[NDArray, NDArray, float]:
+        """What a candidate is scored by on the samples ``rows``, from one forward
+        pass: the per-sample log-likelihoods in the caller's units of y; the
+        per-sample squared errors of the mixture's mean prediction, summed over the
+        outputs and relative to the square of ``scale``; and ``scale``, the largest
+        magnitude of y in the caller's units (relative, so that no square of an
+        error of large data overflows)."""
         logits, mu = linear_parts(state, self.Xc[rows])
-        gate = softmax(logits, axis=1)  # (n, K)
-        pred = np.einsum("nk,knj->nj", gate, mu)
+        Y = self.Y[rows]
+        ll = sample_log_likelihoods(logits, mu, state.cov, Y)
+        ll -= self.Y.shape[1] * self.log2_y * np.log(2.0)
+        pred = np.einsum("nk,knj->nj", softmax(logits, axis=1), mu)
         top = float(np.abs(self.Y).max()) or 1.0
-        err = np.sum(((pred - self.Y[rows]) / top) ** 2, axis=1)
-        return err, float(np.ldexp(top, self.log2_y))
-
-    def scores(self, state: EMState, rows: NDArray) -> NDArray:
-        """Per-sample held-out log-likelihoods in the caller's units of y."""
-        ll = sample_log_likelihoods(state, self.Xc[rows], self.Y[rows])
-        return ll - self.Y.shape[1] * self.log2_y * np.log(2.0)
+        err = np.sum(((pred - Y) / top) ** 2, axis=1)
+        return ll, err, float(np.ldexp(top, self.log2_y))
 
 
 def one_standard_error_choice(scores: list[NDArray]) -> int:
@@ -278,12 +277,11 @@ class Selector:
         """Score ``state`` on the held-out samples and add its row to the table.
         Returns the per-sample scores the choice uses: the log-likelihoods, or with
         ``by_error`` the negated squared errors."""
-        scores = self.data.scores(state, self.valid)
-        errors, scale = self.data.squared_errors(state, self.valid)
+        scores, errors, scale = self.data.held_out(state, self.valid)
         n_par = n_free_parameters(
             self.data.shape, ranks[0], ranks[1], self.data.Y.shape[1]
         )
-        train_ll = float(np.sum(self.data.scores(state, self.train)))
+        train_ll = float(np.sum(self.data.held_out(state, self.train)[0]))
         self.table.append(
             Candidate(
                 step=step,

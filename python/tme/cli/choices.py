@@ -78,21 +78,7 @@ def candidate_table(rows: Sequence[dict[str, Any]]) -> str:
     """
     from ..experiments.common import markdown_table
 
-    cands = [
-        Candidate(
-            r["step"],
-            r["n_experts"],
-            r["gate_rank"],
-            tuple(r["expert_ranks"]),
-            r["held_out"],
-            r["held_out_se"],
-            r["held_out_rmse"],
-            r["bic"],
-            r["seconds"],
-            r["chosen"],
-        )
-        for r in rows
-    ]
+    cands = [Candidate(**{**r, "expert_ranks": tuple(r["expert_ranks"])}) for r in rows]
     return markdown_table(COLUMNS, [_row(c) for c in cands])
 
 

@@ -134,30 +134,30 @@ def random_seed(text: str) -> int:
     return value
 
 
-def fraction(text: str) -> float:
-    """An argparse ``type=`` for a number strictly between 0 and 1."""
+def _float_where(text: str, accept: Callable[[float], bool], expected: str) -> float:
+    """``text`` as a float that ``accept`` takes, else an ArgumentTypeError saying
+    ``must be {expected}``; text that is no number counts as NaN."""
     try:
         value = float(text)
     except ValueError:
         value = float("nan")
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(
-            f"must be a number between 0 and 1 (both excluded); found {text!r}"
-        )
+    if not accept(value):
+        raise argparse.ArgumentTypeError(f"must be {expected}; found {text!r}")
     return value
+
+
+def fraction(text: str) -> float:
+    """An argparse ``type=`` for a number strictly between 0 and 1."""
+    return _float_where(
+        text, lambda v: 0 < v < 1, "a number between 0 and 1 (both excluded)"
+    )
 
 
 def non_negative_float(text: str) -> float:
     """An argparse ``type=`` for a finite number >= 0 (penalties, tolerances)."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not np.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(
-            f"must be a finite number >= 0; found {text!r}"
-        )
-    return value
+    return _float_where(
+        text, lambda v: bool(np.isfinite(v)) and v >= 0, "a finite number >= 0"
+    )
 
 
 def sample_shape(text: str) -> tuple[int, ...]:
