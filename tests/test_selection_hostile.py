@@ -179,7 +179,7 @@ def test_numpy_integers_and_strings_are_accepted(data):
 @pytest.mark.parametrize(
     ("n", "params", "message"),
     [
-        (5, {"expert_rank": "auto"}, "gives 1 and 4"),
+        (5, {"expert_rank": "auto"}, "gives 1 held out and 4 fitted"),
         (2, {"n_experts": "auto"}, "needs at least 2 held-out"),
         (30, {"n_experts": "auto", "max_experts": 50}, "50 fitted samples"),
         (9, {"n_experts": "auto"}, "8 fitted samples"),

@@ -11,10 +11,19 @@ b. ``expert_rank="auto"`` and ``gate_rank="auto"`` (``max_rank=3``) on the 64 x 
    0.1), started from the true assignments so that only the ranks are chosen; then
    one fit at the chosen ranks with the same start. Prints the chosen ranks and the
    ratio of the two fit times (target: at most 3).
+c. ranks ``"auto"`` (``max_rank=3``) on the simulated tactile participants of
+   ``tme reproduce tmg`` (8 x 40, 6 movements, started from the movement labels),
+   held out by whole repetitions (``groups``), against every fixed (gate, expert)
+   rank pair in 1..3: test RMSE on the transitions of each, the ratio of the chosen
+   ranks' RMSE to the best fixed pair's (target: at most 1.05 for every
+   participant).
+d. ``n_experts="auto"`` (``max_experts=8``, ranks 1, no labels, held out by
+   repetition) on the same participants: the number chosen (target: 6).
 
 BLAS is pinned to one thread (set before NumPy is imported). Usage::
 
-    python benches/python/bench_selection.py [--part a|b] [--seeds 0 1 2]
+    python benches/python/bench_selection.py [--part a|b|c|d] [--seeds 0 1 2] \
+        [--participants 0 1 ... 8]
 """
 
 from __future__ import annotations
@@ -31,7 +40,13 @@ import warnings  # noqa: E402
 
 import tme  # noqa: E402
 from tme.datasets import make_cp_mixture, make_tme_data  # noqa: E402
+from tme.experiments.common import rmse  # noqa: E402
 from tme.experiments.shapes import true_weights  # noqa: E402
+from tme.experiments.tmg import TmgSettings  # noqa: E402
+from tme.experiments.tmg.study import participant_data  # noqa: E402
+
+#: The fixed (gate, expert) rank pairs part c compares the choice with.
+_PAIRS = [(g, e) for g in (1, 2, 3) for e in (1, 2, 3)]
 
 
 def part_a(seeds: list[int]) -> None:
@@ -87,16 +102,83 @@ def part_b(seeds: list[int]) -> None:
         )
 
 
+def _quiet_fit(model: tme.TensorMixtureOfExperts, *args, **kw) -> float:
+    """Fit with warnings silenced; the seconds it took."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t0 = time.perf_counter()
+        model.fit(*args, **kw)
+        return time.perf_counter() - t0
+
+
+def part_c(participants: list[int]) -> None:
+    print("c. ranks 'auto' (max_rank 3) on the tactile participants, labels start,")
+    print("   held out by repetition, against the fixed (gate, expert) rank pairs")
+    print(
+        "| participant | chosen (gate; experts) | chosen RMSE | best fixed pair | "
+        "best fixed RMSE | ratio | auto s | RMSE per fixed pair |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    worst = 0.0
+    for p in participants:
+        _, d, y_test = participant_data(p, TmgSettings())
+        fixed = {}
+        for g, e in _PAIRS:
+            model = tme.TensorMixtureOfExperts(6, g, e, random_state=0)
+            _quiet_fit(model, d.X_train, d.Y_train, init_labels=d.labels)
+            fixed[g, e] = rmse(model.predict(d.X_test), y_test)
+        auto = tme.TensorMixtureOfExperts(6, "auto", "auto", max_rank=3, random_state=0)
+        seconds = _quiet_fit(
+            auto, d.X_train, d.Y_train, init_labels=d.labels, groups=d.groups
+        )
+        chosen = rmse(auto.predict(d.X_test), y_test)
+        best = min(fixed, key=fixed.get)
+        ratio = chosen / fixed[best]
+        worst = max(worst, ratio)
+        per_pair = ", ".join(f"{g}/{e}: {v:.4f}" for (g, e), v in fixed.items())
+        ranks = ",".join(map(str, auto.expert_rank_))
+        print(
+            f"| {p} | {auto.gate_rank_}; {ranks} | {chosen:.4f} | {best} | "
+            f"{fixed[best]:.4f} | {ratio:.3f} | {seconds:.1f} | {per_pair} |"
+        )
+    print(f"worst ratio: {worst:.3f} (target: at most 1.05)")
+
+
+def part_d(participants: list[int]) -> None:
+    print("d. n_experts='auto' (max_experts 8, ranks 1, no labels) on the tactile")
+    print("   participants, held out by repetition")
+    print("| participant | chosen K | held-out per K | seconds |")
+    print("| --- | --- | --- | --- |")
+    hits = 0
+    for p in participants:
+        _, d, _ = participant_data(p, TmgSettings())
+        model = tme.TensorMixtureOfExperts("auto", 1, 1, max_experts=8, random_state=0)
+        seconds = _quiet_fit(model, d.X_train, d.Y_train, groups=d.groups)
+        scores = ", ".join(
+            f"{r['n_experts']}: {r['held_out']:.3f}"
+            for r in model.selection_
+            if r["step"] == "experts"
+        )
+        hits += model.n_experts_ == 6
+        print(f"| {p} | {model.n_experts_} | {scores} | {seconds:.1f} |")
+    print(f"chose 6: {hits} of {len(participants)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("--part", choices=("a", "b"), default=None)
+    parser.add_argument("--part", choices=("a", "b", "c", "d"), default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--participants", type=int, nargs="+", default=list(range(9)))
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, one BLAS thread")
     if args.part in (None, "a"):
         part_a(args.seeds)
     if args.part in (None, "b"):
         part_b(args.seeds)
+    if args.part in (None, "c"):
+        part_c(args.participants)
+    if args.part in (None, "d"):
+        part_d(args.participants)
 
 
 if __name__ == "__main__":

@@ -117,6 +117,12 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     validation_fraction : float, default=0.2
         Share of the training samples held out to choose starts, ranks and the
         number of experts (used only when something is chosen).
+    n_jobs : int or None, default=None
+        Jobs that fit the candidates of a choice (starts, ranks, numbers of
+        experts) at once, through joblib: None is one unless a
+        ``joblib.parallel_config`` context says otherwise (e.g. the ``"dask"``
+        backend of a ``distributed.Client``), -1 all cores. The result does not
+        depend on it (docs/parallel.md).
 
     Attributes
     ----------
@@ -202,6 +208,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         max_rank: int = 3,
         max_experts: int = 8,
         validation_fraction: float = 0.2,
+        n_jobs: int | None = None,
     ) -> None:
         self.n_experts = n_experts
         self.gate_rank = gate_rank
@@ -219,6 +226,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         self.max_rank = max_rank
         self.max_experts = max_experts
         self.validation_fraction = validation_fraction
+        self.n_jobs = n_jobs
 
     def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
         tags = super().__sklearn_tags__()
@@ -230,7 +238,11 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
 
     @validation.single_blas_thread
     def fit(
-        self, X: ArrayLike, y: ArrayLike, init_labels: ArrayLike | None = None
+        self,
+        X: ArrayLike,
+        y: ArrayLike,
+        init_labels: ArrayLike | None = None,
+        groups: ArrayLike | None = None,
     ) -> TensorMixtureOfExperts:
         """Fit by EM.
 
@@ -241,6 +253,12 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         init_labels : array_like of shape (n_samples,), optional
             Expert index in ``[0, n_experts)`` of each training sample, used to
             initialise expert k and the gate.
+        groups : array_like of shape (n_samples,), optional
+            Group of each training sample (e.g. the repetition of a recording):
+            a held-out choice then holds out whole groups, at least
+            ``validation_fraction`` of the samples. Give it for time series, whose
+            neighbouring samples are nearly copies of each other; unused when
+            nothing is chosen.
 
         Returns
         -------
@@ -262,6 +280,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 + (" (1 sample)" if n == 1 else "")
             )
         labels = validation.check_init_labels(init_labels, n, p.n_experts, self.init)
+        group_index = validation.check_groups(groups, n)
         init = self.init
         if init == "auto" and labels is not None:
             init = "labels"
@@ -299,7 +318,14 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
             log2_y=ey,
         )
         best, table = fit_with_choices(
-            data, p, init, labels, check_random_state(self.random_state), self.verbose
+            data,
+            p,
+            init,
+            labels,
+            check_random_state(self.random_state),
+            self.verbose,
+            groups=group_index,
+            n_jobs=self.n_jobs,
         )
         self.log_likelihood_ = np.asarray(best.history)
         self.converged_ = best.converged
@@ -381,6 +407,7 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
                 "validation_fraction must lie in (0, 1); found "
                 f"{self.validation_fraction!r}"
             )
+        validation.check_n_jobs(self.n_jobs)
         if self.init not in _INITS:
             raise ValueError(f"init must be one of {_INITS}; found {self.init!r}")
         return params

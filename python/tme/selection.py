@@ -13,7 +13,6 @@ all the training samples, warm-started from its held-out fit, as scikit-learn's
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
@@ -22,31 +21,32 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import softmax
 
-from . import algebra
-from .em import (
-    EMProblem,
-    EMState,
-    linear_parts,
-    n_free_parameters,
-    sample_log_likelihoods,
+from .candidates import (
+    Candidate,
+    EMSettings,
+    FitData,
+    Scores,
+    fitted_start,
+    one_standard_error_choice,
+    refined_cut,
+    start_kind,
+    truncated,
 )
-from .starts import auto_start, initial_responsibilities
+from .em import EMState
+from .parallel import batch_size, map_tasks
 
 __all__ = [
     "Candidate",
     "FitData",
     "Selector",
     "fit_with_choices",
+    "held_out_split",
     "one_standard_error_choice",
     "reporting",
     "truncated",
 ]
 
-#: EM iterations given to every truncated candidate of the rank search before it is
-#: scored: enough for the remaining components to take up what the dropped one held.
-_TRUNCATED_ITER = 5
 #: Numbers of experts that fail in a row to beat the best by one standard error
 #: before the search over the number of experts stops.
 _EXPERT_PATIENCE = 2
@@ -79,146 +79,14 @@ def reporting(listener: Callable[[Candidate], None]) -> Iterator[None]:
         _LISTENER.reset(token)
 
 
-@dataclass(frozen=True)
-class Candidate:
-    """One setting tried by a held-out choice: a row of ``selection_``."""
-
-    step: str
-    n_experts: int
-    gate_rank: int
-    expert_ranks: tuple[int, ...]
-    held_out: float
-    held_out_se: float
-    held_out_rmse: float
-    bic: float
-    seconds: float
-    chosen: bool = False
-
-    def as_dict(self) -> dict[str, object]:
-        """The row as plain Python values (for tables and JSON)."""
-        return {
-            "step": self.step,
-            "n_experts": self.n_experts,
-            "gate_rank": self.gate_rank,
-            "expert_ranks": list(self.expert_ranks),
-            "held_out": self.held_out,
-            "held_out_se": self.held_out_se,
-            "held_out_rmse": self.held_out_rmse,
-            "bic": self.bic,
-            "seconds": self.seconds,
-            "chosen": self.chosen,
-        }
-
-
-@dataclass
-class FitData:
-    """The training samples of one fit in the EM's coordinates (centred, scaled)
-    and what every :class:`EMProblem` built on a subset of them needs."""
-
-    Xc: NDArray
-    Y: NDArray
-    shape: tuple[int, ...]
-    gate_alpha: float
-    expert_alpha: float
-    reg: float
-    output_scale: float
-    log2_y: int
-
-    def problem(
-        self, rows: NDArray | slice, gate_rank: int, ranks: list[int]
-    ) -> EMProblem:
-        """The EM problem on the samples ``rows`` at the given ranks."""
-        Xc, Y = self.Xc[rows], self.Y[rows]
-        n = Y.shape[0]
-        return EMProblem(
-            Xc=Xc,
-            unfolded=algebra.unfoldings(Xc, self.shape),
-            Y=Y,
-            shape=self.shape,
-            gate_rank=gate_rank,
-            ranks=ranks,
-            gate_alpha=self.gate_alpha,
-            expert_alpha=self.expert_alpha,
-            eps=self.reg * n * self.output_scale,
-            # each density of y is 2**(-J ey) times that of the fitted outputs
-            log_offset=-n * Y.shape[1] * self.log2_y * np.log(2.0),
-        )
-
-    def held_out(self, state: EMState, rows: NDArray) -> tuple[NDArray, NDArray, float]:
-        """What a candidate is scored by on the samples ``rows``, from one forward
-        pass: the per-sample log-likelihoods in the caller's units of y; the
-        per-sample squared errors of the mixture's mean prediction, summed over the
-        outputs and relative to the square of ``scale``; and ``scale``, the largest
-        magnitude of y in the caller's units (relative, so that no square of an
-        error of large data overflows)."""
-        logits, mu = linear_parts(state, self.Xc[rows])
-        Y = self.Y[rows]
-        ll = sample_log_likelihoods(logits, mu, state.cov, Y)
-        ll -= self.Y.shape[1] * self.log2_y * np.log(2.0)
-        pred = np.einsum("nk,knj->nj", softmax(logits, axis=1), mu)
-        top = float(np.abs(self.Y).max()) or 1.0
-        err = np.sum(((pred - Y) / top) ** 2, axis=1)
-        return ll, err, float(np.ldexp(top, self.log2_y))
-
-
-def one_standard_error_choice(scores: list[NDArray]) -> int:
-    """Index of the first (simplest) candidate whose mean score is within one
-    standard error of the best mean, the error being that of the best candidate's
-    per-sample scores (the one-standard-error rule of Hastie, Tibshirani and
-    Friedman, *The Elements of Statistical Learning*, section 7.10).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> rng = np.random.default_rng(0)
-    >>> base = rng.normal(size=200)
-    >>> one_standard_error_choice([base, base + 0.01, base - 1.0])
-    0
-    >>> one_standard_error_choice([base - 1.0, base, base + 0.01])
-    1
-    """
-    means = [float(np.mean(s)) for s in scores]
-    best = int(np.argmax(means))
-    top = scores[best]
-    se = float(np.std(top, ddof=1) / np.sqrt(top.size)) if top.size > 1 else 0.0
-    return next(i for i, m in enumerate(means) if m >= means[best] - se)
-
-
-def truncated(
-    state: EMState, gate_rank: int | None = None, expert: tuple[int, int] | None = None
-) -> EMState:
-    """A copy of ``state`` with the gate cut to its ``gate_rank`` strongest rank-one
-    components per class, or expert ``expert[0]`` cut to ``expert[1]`` per output
-    (the strongest by the product of their factor norms)."""
-    gate = [f.copy() for f in state.gate_factors]
-    experts = [[f.copy() for f in e] for e in state.expert_factors]
-    if gate_rank is not None:
-        gate = _strongest(gate, gate_rank)
-    if expert is not None:
-        e, r = expert
-        experts[e] = _strongest(experts[e], r)
-    return EMState(
-        gate,
-        state.gate_bias.copy(),
-        experts,
-        state.expert_bias.copy(),
-        state.cov.copy(),
-        init_used=state.init_used,
-    )
-
-
-def _strongest(factors: list[NDArray], rank: int) -> list[NDArray]:
-    norms = np.prod([np.linalg.norm(f, axis=2) for f in factors], axis=0)  # (G, R)
-    order = np.argsort(-norms, axis=1)[:, :rank]  # (G, rank)
-    return [np.take_along_axis(f, order[:, :, None], axis=1) for f in factors]
-
-
 @dataclass
 class Selector:
-    """The candidates of one held-out choice and how each start is run.
+    """The candidates of one held-out choice: how each is fitted, and the table
+    of what was tried.
 
-    ``run(problem, resp_or_state)`` runs EM; ``starts`` how many data-driven
-    starts each candidate gets.
+    Every candidate is a task of :mod:`tme.candidates`, run through
+    :func:`tme.parallel.map_tasks` with ``n_jobs``; each start's seed is drawn
+    from ``rs`` before its batch runs, in the order a sequential run draws them.
     """
 
     data: FitData
@@ -227,93 +95,108 @@ class Selector:
     init: str
     labels: NDArray | None
     n_init: int
-    max_iter: int
-    tol: float
-    verbose: int
+    em: EMSettings
     rs: np.random.RandomState
     progress: Callable[[Candidate], None] | None = None
+    n_jobs: int | None = None
     table: list[Candidate] = field(default_factory=list)
+    #: Per-sample scores (negated squared errors) of the fit the rank search cuts.
+    reference: NDArray | None = None
+
+    @property
+    def split(self) -> tuple[NDArray, NDArray]:
+        return self.train, self.valid
+
+    @property
+    def starts(self) -> int:
+        """Starts per candidate: one from labels, else ``n_init``."""
+        return 1 if self.init == "labels" else self.n_init
+
+    def _seeds(self, n: int) -> list[int]:
+        return [int(v) for v in self.rs.randint(2**31 - 1, size=n)]
+
+    def _start_tasks(
+        self,
+        rows: NDArray | slice,
+        ranks: tuple[int, list[int]],
+        seeds: list[int],
+        score_one: bool,
+    ) -> list[tuple[Any, ...]]:
+        """One task per seed, a start of a candidate; scored when there are
+        several starts, or with ``score_one``."""
+        labels = None if self.labels is None else self.labels[rows]
+        tasks = []
+        for start, seed in enumerate(seeds):
+            kind = start_kind(self.init, len(self.data.shape), start)
+            scoring = None
+            if score_one or len(seeds) > 1:
+                scoring = (self.split, f"start {start + 1} ({kind})")
+            tasks.append((self.data, rows, ranks, kind, labels, seed, self.em, scoring))
+        return tasks
+
+    def _best_start(
+        self, results: list[tuple[EMState, Scores | None]]
+    ) -> tuple[EMState, Scores | None]:
+        """The one start, or the best by held-out log-likelihood (each a row of
+        the table)."""
+        if len(results) == 1:
+            return results[0]
+        rows = [self._add(s.row) for _, s in results if s is not None]
+        means = [float(np.mean(s.log_likelihoods)) for _, s in results if s is not None]
+        best = int(np.argmax(means))
+        self._mark(rows[best])
+        for i, (state, _) in enumerate(results):
+            state.init_used = f"{state.init_used} (start {i + 1} of {len(results)})"
+        return results[best]
 
     def fit_starts(
-        self, rows: NDArray | slice, k: int, gate_rank: int, ranks: list[int]
+        self, rows: NDArray | slice, gate_rank: int, ranks: list[int]
     ) -> EMState:
         """The best of the starts on ``rows``: by held-out log-likelihood (each
         start a row of the table) when there are several."""
-        problem = self.data.problem(rows, gate_rank, ranks)
-        labels = None if self.labels is None else self.labels[rows]
-        starts = 1 if self.init == "labels" else self.n_init
-        states, scores, rows_of = [], [], []
-        for start in range(starts):
-            t0 = time.perf_counter()
-            rng = np.random.default_rng(self.rs.randint(2**31 - 1))
-            kind = self.init
-            if kind == "auto":
-                kind = auto_start(len(self.data.shape), start)
-            state = problem.start(
-                initial_responsibilities(kind, problem, labels, rng), rng
-            )
-            problem.run_em(state, self.max_iter, self.tol, self.verbose)
-            state.init_used = kind
-            if starts > 1:
-                state.init_used = f"{kind} (start {start + 1} of {starts})"
-                step = f"start {start + 1} ({kind})"
-                scores.append(self.record(step, state, (gate_rank, ranks), t0))
-                rows_of.append(len(self.table) - 1)
-            states.append(state)
-        if starts == 1:
-            return states[0]
-        best = int(np.argmax([np.mean(s) for s in scores]))
-        self._mark(rows_of[best])
-        return states[best]
+        tasks = self._start_tasks(
+            rows, (gate_rank, ranks), self._seeds(self.starts), False
+        )
+        return self._best_start(map_tasks(fitted_start, tasks, self.n_jobs))[0]
 
-    def record(
-        self,
-        step: str,
-        state: EMState,
-        ranks: tuple[int, list[int]],
-        t0: float,
-        by_error: bool = False,
-    ) -> NDArray:
-        """Score ``state`` on the held-out samples and add its row to the table.
-        Returns the per-sample scores the choice uses: the log-likelihoods, or with
-        ``by_error`` the negated squared errors."""
-        scores, errors, scale = self.data.held_out(state, self.valid)
-        n_par = n_free_parameters(
-            self.data.shape, ranks[0], ranks[1], self.data.Y.shape[1]
+    def fit_largest(self, gate_rank: int, ranks: list[int]) -> EMState:
+        """The fit at the largest ranks that the rank search cuts: its starts
+        (rows when several) and its own row, "largest ranks"."""
+        tasks = self._start_tasks(
+            self.train, (gate_rank, ranks), self._seeds(self.starts), True
         )
-        train_ll = float(np.sum(self.data.held_out(state, self.train)[0]))
-        self.table.append(
-            Candidate(
-                step=step,
-                n_experts=len(ranks[1]),
-                gate_rank=ranks[0],
-                expert_ranks=tuple(ranks[1]),
-                held_out=float(np.mean(scores)),
-                held_out_se=float(np.std(scores, ddof=1) / np.sqrt(scores.size)),
-                held_out_rmse=scale * float(np.sqrt(np.mean(errors))),
-                bic=float(-2.0 * train_ll + n_par * np.log(len(self.train))),
-                seconds=time.perf_counter() - t0,
-            )
-        )
+        state, s = self._best_start(map_tasks(fitted_start, tasks, self.n_jobs))
+        assert s is not None  # scored: score_one
+        self._add(replace(s.row, step="largest ranks"))
+        self.reference = -s.errors
+        return state
+
+    def _add(self, row: Candidate) -> int:
+        """Append ``row`` to the table, tell the listener; its index."""
+        self.table.append(row)
         if self.progress is not None:
-            self.progress(self.table[-1])
-        return -errors if by_error else scores
+            self.progress(row)
+        return len(self.table) - 1
 
     def _mark(self, row: int) -> None:
         self.table[row] = replace(self.table[row], chosen=True)
 
-    def choose(self, rows: list[int], scores: list[NDArray]) -> int:
-        """Mark and return the 1-SE choice among the candidates at table ``rows``."""
-        i = one_standard_error_choice(scores)
+    def _choose_cut(
+        self, step: str, cuts: list[tuple[EMState, tuple[int, list[int]]]]
+    ) -> int:
+        """Refine and score the truncated fits ``cuts`` (state, ranks), add their
+        rows, and mark and return the 1-SE choice by held-out squared error."""
+        tasks = [(self.data, self.split, step, cut, r) for cut, r in cuts]
+        results = map_tasks(refined_cut, tasks, self.n_jobs)
+        rows = [self._add(s.row) for _, s in results]
+        # each cut is measured against the fit at the largest ranks, so that
+        # the cuts of the gate and of every expert lose one standard error in all
+        i = one_standard_error_choice(
+            [-s.errors for _, s in results], reference=self.reference
+        )
         self._mark(rows[i])
+        cuts[i] = (results[i][0], cuts[i][1])
         return i
-
-    def refine(self, state: EMState, gate_rank: int, ranks: list[int]) -> EMState:
-        """A few EM iterations of a truncated candidate on the training part."""
-        problem = self.data.problem(self.train, gate_rank, ranks)
-        problem.forward(state)
-        problem.run_em(state, _TRUNCATED_ITER, 0.0, 0)
-        return state
 
     def choose_ranks(
         self, state: EMState, gate_auto: bool, expert_auto: bool, max_rank: int
@@ -323,37 +206,20 @@ class Selector:
         k = len(state.expert_factors)
         gate_rank = state.gate_factors[0].shape[1]
         ranks = [f[0].shape[1] for f in state.expert_factors]
+        top = range(1, max_rank + 1)
         if gate_auto:
-            rows, scores, states = [], [], []
-            for r in range(1, max_rank + 1):
-                t0 = time.perf_counter()
-                cand = self.refine(truncated(state, gate_rank=r), r, ranks)
-                scores.append(
-                    self.record("gate rank", cand, (r, ranks), t0, by_error=True)
-                )
-                rows.append(len(self.table) - 1)
-                states.append(cand)
-            i = self.choose(rows, scores)
-            state, gate_rank = states[i], i + 1
+            cuts = [(truncated(state, gate_rank=r), (r, ranks)) for r in top]
+            i = self._choose_cut("gate rank", cuts)
+            state, gate_rank = cuts[i][0], i + 1
         if expert_auto:
             for e in range(k):
-                rows, scores, states = [], [], []
-                for r in range(1, max_rank + 1):
-                    t0 = time.perf_counter()
-                    trial = ranks.copy()
-                    trial[e] = r
-                    cand = self.refine(
-                        truncated(state, expert=(e, r)), gate_rank, trial
-                    )
-                    scores.append(
-                        self.record(
-                            f"expert {e} rank", cand, (gate_rank, trial), t0, True
-                        )
-                    )
-                    rows.append(len(self.table) - 1)
-                    states.append(cand)
-                i = self.choose(rows, scores)
-                state, ranks[e] = states[i], i + 1
+                trials = [[*ranks[:e], r, *ranks[e + 1 :]] for r in top]
+                cuts = [
+                    (truncated(state, expert=(e, r)), (gate_rank, t))
+                    for r, t in zip(top, trials, strict=True)
+                ]
+                i = self._choose_cut(f"expert {e} rank", cuts)
+                state, ranks = cuts[i][0], trials[i]
         return state, gate_rank, ranks
 
     def choose_experts(
@@ -361,26 +227,44 @@ class Selector:
     ) -> EMState:
         """The number of experts: 1, 2, ... fitted on the training part and scored,
         until ``_EXPERT_PATIENCE`` in a row fail to beat the best by one standard
-        error (or ``max_experts``)."""
+        error (or ``max_experts``).
+
+        The seeds of every number's starts are drawn first; with several jobs, as
+        many numbers as jobs are fitted at once and those past the stop dropped,
+        so the table and the choice are those of a sequential run."""
+        starts = self.starts
+        seeds = self._seeds(max_experts * starts)
+        tasks = [
+            self._start_tasks(
+                self.train,
+                (gate_rank, rank_of(k)),
+                seeds[(k - 1) * starts : k * starts],
+                True,
+            )
+            for k in range(1, max_experts + 1)
+        ]
         rows, scores, states = [], [], []
         best_mean, misses = -np.inf, 0
-        for k in range(1, max_experts + 1):
-            t0 = time.perf_counter()
-            ranks = rank_of(k)
-            state = self.fit_starts(self.train, k, gate_rank, ranks)
-            s = self.record("experts", state, (gate_rank, ranks), t0)
-            rows.append(len(self.table) - 1)
-            scores.append(s)
-            states.append(state)
-            se = float(np.std(s, ddof=1) / np.sqrt(s.size))
-            if float(np.mean(s)) > best_mean + se:
-                best_mean, misses = max(best_mean, float(np.mean(s))), 0
-            else:
-                best_mean = max(best_mean, float(np.mean(s)))
-                misses += 1
+        batch = batch_size(self.n_jobs)
+        for first in range(0, max_experts, batch):
+            group = tasks[first : first + batch]
+            done = map_tasks(fitted_start, [t for g in group for t in g], self.n_jobs)
+            for at in range(0, len(done), starts):
+                state, s = self._best_start(done[at : at + starts])
+                assert s is not None  # every start of this search is scored
+                rows.append(self._add(replace(s.row, step="experts")))
+                scores.append(s.log_likelihoods)
+                states.append(state)
+                mean, se = s.row.held_out, s.row.held_out_se
+                misses = 0 if mean > best_mean + se else misses + 1
+                best_mean = max(best_mean, mean)
                 if misses >= _EXPERT_PATIENCE:
                     break
-        return states[self.choose(rows, scores)]
+            if misses >= _EXPERT_PATIENCE:
+                break
+        i = one_standard_error_choice(scores)
+        self._mark(rows[i])
+        return states[i]
 
 
 def fit_with_choices(
@@ -391,10 +275,15 @@ def fit_with_choices(
     rs: np.random.RandomState,
     verbose: int,
     progress: Callable[[Candidate], None] | None = None,
+    groups: NDArray | None = None,
+    n_jobs: int | None = None,
 ) -> tuple[EMState, list[Candidate]]:
     """The EM fit of :meth:`TensorMixtureOfExperts.fit` for checked parameters
     ``p`` (a ``MixtureParams``): one run when nothing is to be chosen, else the
     held-out choices of the module docstring and a refit on all samples.
+    ``groups`` (group index per sample, or None) makes the held-out part whole
+    groups (see :func:`held_out_split`); ``n_jobs`` runs the candidates through
+    joblib (:mod:`tme.parallel`).
 
     Returns the final state and the table of candidates (empty when nothing was
     chosen)."""
@@ -403,45 +292,21 @@ def fit_with_choices(
     auto_experts = p.expert_ranks is None
     several_starts = p.n_init > 1 and init != "labels"
     everything = np.arange(n)
+    em = EMSettings(p.max_iter, p.tol, verbose)
     if not (auto_k or auto_gate or auto_experts or several_starts):
-        sel = Selector(
-            data,
-            everything,
-            everything[:0],
-            init,
-            labels,
-            1,
-            p.max_iter,
-            p.tol,
-            verbose,
-            rs,
-        )
-        state = sel.fit_starts(slice(None), p.n_experts, p.gate_rank, p.expert_ranks)
-        return state, []
-    n_valid = round(p.validation_fraction * n)
+        sel = Selector(data, everything, everything[:0], init, labels, 1, em, rs)
+        return sel.fit_starts(slice(None), p.gate_rank, p.expert_ranks), []
     k_top = p.max_experts if auto_k else p.n_experts
-    if n_valid < 2 or n - n_valid < max(2, k_top):
-        raise ValueError(
-            f"choosing {_what(auto_k, auto_gate, auto_experts)} on held-out samples "
-            f"needs at least 2 held-out and {max(2, k_top)} fitted samples; "
-            f"validation_fraction={p.validation_fraction} of n_samples={n} gives "
-            f"{n_valid} and {n - n_valid}"
-        )
-    order = rs.permutation(n)
-    progress = progress or _LISTENER.get()
-    sel = Selector(
-        data,
-        np.sort(order[n_valid:]),
-        np.sort(order[:n_valid]),
-        init,
-        labels,
-        p.n_init,
-        p.max_iter,
-        p.tol,
-        verbose,
+    train, valid = held_out_split(
+        n,
+        p.validation_fraction,
+        groups,
         rs,
-        progress,
+        max(2, k_top),
+        f"choosing {_what(auto_k, auto_gate, auto_experts)} on held-out samples",
     )
+    progress = progress or _LISTENER.get()
+    sel = Selector(data, train, valid, init, labels, p.n_init, em, rs, progress, n_jobs)
     gate_rank = p.max_rank if auto_gate else p.gate_rank
 
     def ranks_of(k: int, top: int) -> list[int]:
@@ -456,26 +321,88 @@ def fit_with_choices(
     else:
         k = p.n_experts
     if auto_gate or auto_experts:
-        t0 = time.perf_counter()
-        state = sel.fit_starts(sel.train, k, gate_rank, ranks_of(k, p.max_rank))
-        sel.record("largest ranks", state, (gate_rank, ranks_of(k, p.max_rank)), t0)
+        state = sel.fit_largest(gate_rank, ranks_of(k, p.max_rank))
         state, gate_rank, ranks = sel.choose_ranks(
             state, auto_gate, auto_experts, p.max_rank
         )
     elif not auto_k:
         ranks = ranks_of(k, 1)
-        state = sel.fit_starts(sel.train, k, gate_rank, ranks)
+        state = sel.fit_starts(sel.train, gate_rank, ranks)
     else:
         ranks = ranks_of(k, 1)
         gate_rank = 1 if auto_gate else p.gate_rank
+    used = state.init_used
+    if init == "labels" and (auto_gate or auto_experts):
+        # the labels start the chosen ranks afresh: the chain of cuts that found
+        # them can leave EM in a poorer basin than the labels do
+        seed = int(rs.randint(2**31 - 1))
+        state = fitted_start(
+            data, slice(None), (gate_rank, ranks), init, labels, seed, em
+        )[0]
+        state.init_used = "labels, ranks chosen on held-out samples, refitted on all"
+        return state, sel.table
     # refit the choice on all the samples, from where its held-out fit ended
     problem = data.problem(slice(None), gate_rank, ranks)
     problem.forward(state)
-    used = state.init_used
     state.history, state.converged, state.collapsed = [], False, set()
     problem.run_em(state, p.max_iter, p.tol, verbose)
     state.init_used = f"{used}, chosen on held-out samples, refitted on all"
     return state, sel.table
+
+
+def held_out_split(
+    n: int,
+    fraction: float,
+    groups: NDArray | None,
+    rs: np.random.RandomState,
+    min_fitted: int,
+    what: str,
+) -> tuple[NDArray, NDArray]:
+    """The (fitted, held-out) rows of a held-out choice, each sorted.
+
+    Without ``groups``, ``round(fraction * n)`` random samples are held out. With
+    ``groups`` (a group index per sample, e.g. the repetition of a recording),
+    whole groups are held out, taken in random order until they hold at least
+    ``round(fraction * n)`` samples (at least one group): neighbouring samples of
+    a recording are nearly copies of each other, and a random split would score
+    a candidate on samples it was, in effect, fitted on.
+
+    Raises
+    ------
+    ValueError
+        When the split leaves fewer than 2 held-out or ``min_fitted`` fitted
+        samples, or groups are given and there is only one.
+
+    Examples
+    --------
+    >>> rs = np.random.RandomState(0)
+    >>> fit, held = held_out_split(6, 0.3, np.array([0, 0, 1, 1, 2, 2]), rs, 2, "x")
+    >>> len(held), len(set(np.array([0, 0, 1, 1, 2, 2])[held]))
+    (2, 1)
+    """
+    n_valid = round(fraction * n)
+    if groups is None:
+        order = rs.permutation(n)
+        valid, train = order[:n_valid], order[n_valid:]
+    else:
+        n_groups = int(groups.max()) + 1
+        if n_groups < 2:
+            raise ValueError(
+                f"{what} with groups needs at least 2 groups (one is held out); found 1"
+            )
+        sizes = np.bincount(groups, minlength=n_groups)
+        order = rs.permutation(n_groups)
+        taken = int(np.searchsorted(np.cumsum(sizes[order]), max(n_valid, 1))) + 1
+        held = np.isin(groups, order[:taken])
+        valid, train = np.flatnonzero(held), np.flatnonzero(~held)
+    if len(valid) < 2 or len(train) < min_fitted:
+        how = "" if groups is None else " (whole groups)"
+        raise ValueError(
+            f"{what} needs at least 2 held-out and {min_fitted} fitted samples; "
+            f"validation_fraction={fraction} of n_samples={n} gives "
+            f"{len(valid)} held out{how} and {len(train)} fitted"
+        )
+    return np.sort(train), np.sort(valid)
 
 
 def _ranks_for(ranks: list[int], k: int) -> list[int]:

@@ -74,6 +74,22 @@ def check_int(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
+def check_n_jobs(n_jobs: Any) -> int | None:
+    """``n_jobs`` as joblib takes it: None, or a non-zero integer (-1 all cores)."""
+    if n_jobs is None:
+        return None
+    if (
+        isinstance(n_jobs, bool)
+        or not isinstance(n_jobs, numbers.Integral)
+        or n_jobs == 0
+    ):
+        raise ValueError(
+            "n_jobs must be None or a non-zero integer (-1: all cores); "
+            f"found {n_jobs!r}"
+        )
+    return int(n_jobs)
+
+
 def check_float(name: str, value: Any, minimum: float, *, strict: bool) -> float:
     """Return ``value`` as float, or raise ValueError naming the parameter."""
     bound = f"> {minimum}" if strict else f">= {minimum}"
@@ -405,3 +421,30 @@ def check_init_labels(
             f"[{labels.min()}, {labels.max()}]"
         )
     return labels
+
+
+def check_groups(groups: Any, n: int) -> NDArray | None:
+    """``groups`` of a mixture fit (the group of each training sample, e.g. its
+    repetition) as an (n,) array of group indices 0 .. G - 1 (None when not
+    given); a ValueError that says what was expected otherwise."""
+    if groups is None:
+        return None
+    values = np.asarray(groups)
+    if values.shape != (n,):
+        raise ValueError(
+            f"groups must hold one group per sample, shape ({n},); "
+            f"found shape {values.shape}"
+        )
+    if values.dtype.kind not in "biuUSO" and not np.issubdtype(
+        values.dtype, np.floating
+    ):
+        raise ValueError(
+            f"groups must be numbers or strings; found dtype {values.dtype}"
+        )
+    if np.issubdtype(values.dtype, np.floating) and not np.all(np.isfinite(values)):
+        raise ValueError("groups must be finite; found NaN or Inf")
+    try:
+        _, index = np.unique(values, return_inverse=True)
+    except TypeError as err:
+        raise ValueError(f"groups must be sortable labels; {err}") from None
+    return index.reshape(n)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,11 +20,12 @@ from ...datasets.tmg import (
     simulate_participant,
     train_test_split,
 )
+from ...parallel import iter_tasks
 from ..common import Progress, evenly_spaced, rmse
 from .methods import ParticipantData, cv_groups, fit_method
 from .settings import TmgSettings
 
-__all__ = ["MethodFit", "TmgResult", "activation_rmse", "run_tmg"]
+__all__ = ["MethodFit", "TmgResult", "activation_rmse", "participant_data", "run_tmg"]
 
 
 @dataclass
@@ -154,8 +155,82 @@ def activation_rmse(
     return rmse(filtered[test], recording.stimulus[test])
 
 
+def participant_data(
+    participant: int, settings: TmgSettings
+) -> tuple[Recording, ParticipantData, NDArray[np.float64]]:
+    """One virtual participant's recording, its training data (scaled, with CV
+    groups) and test targets, as :func:`run_tmg` fits them.
+
+    The inputs are divided by one scalar, the training frames' s.d., so that the
+    penalty grids mean the same for every participant (docs/reproduction.md).
+    """
+    s = settings
+    rec = simulate_participant(
+        participant, rate_hz=s.rate_hz, random_state=s.seed, parameters=s.parameters
+    )
+    Xtr, Ytr, labels, Xte, Yte = train_test_split(rec)
+    stamps = rec.timestamps[rec.phase != "transition"]
+    rows = evenly_spaced(len(Xtr), s.max_train)
+    Xtr, Ytr, labels, stamps = Xtr[rows], Ytr[rows], labels[rows], stamps[rows]
+    scale = float(Xtr.std()) or 1.0
+    data = ParticipantData(
+        Xtr / scale, Ytr, labels, cv_groups(stamps, s.cv_folds), Xte / scale
+    )
+    return rec, data, Yte
+
+
+class _ParticipantRun(NamedTuple):
+    """What one participant's task returns to :func:`run_tmg`."""
+
+    fits: list[MethodFit]
+    y_test: NDArray[np.float64]
+    predictions: dict[str, NDArray[np.float64]]
+    activation_rmse: float
+    seconds: float
+
+
+def _run_participant(p: int, s: TmgSettings) -> _ParticipantRun:
+    """Every method fitted and tested for participant ``p`` (one task of
+    :func:`run_tmg`: a function of its arguments, for joblib's workers)."""
+    t_part = time.perf_counter()
+    rec, data, Yte = participant_data(p, s)
+    fits, preds = [], {}
+    for method in s.methods:
+        run = fit_method(method, data, s)
+        if run.predictor_error > 1e-6:
+            raise RuntimeError(
+                f"{method}: Predictor and estimator disagree by "
+                f"{run.predictor_error:.2e}"
+            )
+        preds[method] = run.predictions
+        fits.append(
+            MethodFit(
+                participant=p,
+                method=method,
+                rmse=rmse(run.predictions, Yte),
+                hyperparameters=run.hyperparameters,
+                train_time=run.train_time,
+                test_time_ms=run.test_time_ms,
+                timed_with_predictor=run.timed_with_predictor,
+                n_train=len(data.X_train),
+                n_train_used=run.n_train_used,
+                cv=run.cv,
+                warnings=run.warnings,
+            )
+        )
+    return _ParticipantRun(
+        fits,
+        Yte,
+        preds,
+        activation_rmse(rec, s.parameters),
+        time.perf_counter() - t_part,
+    )
+
+
 def run_tmg(
-    settings: TmgSettings | None = None, progress: Progress | None = None
+    settings: TmgSettings | None = None,
+    progress: Progress | None = None,
+    n_jobs: int | None = None,
 ) -> TmgResult:
     """Fit every method for every virtual participant and test on the transitions.
 
@@ -164,7 +239,11 @@ def run_tmg(
     settings : TmgSettings, optional
         Default: ``TmgSettings()``.
     progress : callable, optional
-        Called with a message after each fit.
+        Called with a message per fit, as each participant finishes.
+    n_jobs : int or None, default=None
+        Participants fitted at once, through joblib (:mod:`tme.parallel`; None:
+        one, unless a ``joblib.parallel_config`` context says otherwise, e.g.
+        a Dask cluster). The results do not depend on it.
 
     Returns
     -------
@@ -178,56 +257,23 @@ def run_tmg(
     t_start = time.perf_counter()
     s = TmgSettings() if settings is None else settings
     result = TmgResult(s)
-    for p in range(s.n_participants):
-        t_part = time.perf_counter()
-        rec = simulate_participant(
-            p, rate_hz=s.rate_hz, random_state=s.seed, parameters=s.parameters
-        )
-        Xtr, Ytr, labels, Xte, Yte = train_test_split(rec)
-        stamps = rec.timestamps[rec.phase != "transition"]
-        rows = evenly_spaced(len(Xtr), s.max_train)
-        Xtr, Ytr, labels, stamps = Xtr[rows], Ytr[rows], labels[rows], stamps[rows]
-        # One scalar scale for every participant, so that the penalty grids mean
-        # the same for all (docs/reproduction.md).
-        scale = float(Xtr.std()) or 1.0
-        Xtr, Xte = Xtr / scale, Xte / scale
-        data = ParticipantData(Xtr, Ytr, labels, cv_groups(stamps, s.cv_folds), Xte)
-        preds: dict[str, NDArray] = {}
-        for method in s.methods:
-            run = fit_method(method, data, s)
-            if run.predictor_error > 1e-6:
-                raise RuntimeError(
-                    f"{method}: Predictor and estimator disagree by "
-                    f"{run.predictor_error:.2e}"
-                )
-            preds[method] = run.predictions
-            fit = MethodFit(
-                participant=p,
-                method=method,
-                rmse=rmse(run.predictions, Yte),
-                hyperparameters=run.hyperparameters,
-                train_time=run.train_time,
-                test_time_ms=run.test_time_ms,
-                timed_with_predictor=run.timed_with_predictor,
-                n_train=len(Xtr),
-                n_train_used=run.n_train_used,
-                cv=run.cv,
-                warnings=run.warnings,
-            )
-            result.fits.append(fit)
-            if progress is not None:
+    tasks = [(p, s) for p in range(s.n_participants)]
+    for p, run in enumerate(iter_tasks(_run_participant, tasks, n_jobs)):
+        result.fits.extend(run.fits)
+        if progress is not None:
+            for fit in run.fits:
                 progress(
-                    f"participant {p} {method}: RMSE {fit.rmse:.4f}, "
+                    f"participant {p} {fit.method}: RMSE {fit.rmse:.4f}, "
                     f"{json.dumps(fit.hyperparameters)}, train {fit.train_time:.1f} s, "
                     f"{fit.test_time_ms:.3f} ms/sample"
                 )
         if p == 0:
             result.first_participant = {
-                "Y_test": Yte,
-                "predictions": preds,
+                "Y_test": run.y_test,
+                "predictions": run.predictions,
                 "rate_hz": s.rate_hz,
             }
-        result.activation_rmse.append(activation_rmse(rec, s.parameters))
-        result.participant_times.append(time.perf_counter() - t_part)
+        result.activation_rmse.append(run.activation_rmse)
+        result.participant_times.append(run.seconds)
     result.total_time = time.perf_counter() - t_start
     return result
