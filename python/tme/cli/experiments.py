@@ -4,13 +4,22 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..files import check_output_path
-from .parsing import QUIET_HELP, SEED_HELP, add_subcommand, int_at_least, random_seed
+from ..parallel import workers
+from .parsing import (
+    QUIET_HELP,
+    SEED_HELP,
+    CliError,
+    add_subcommand,
+    int_at_least,
+    random_seed,
+)
 
 __all__ = ["EXPERIMENTS", "Experiment", "Option", "add_experiment_commands"]
 
@@ -36,6 +45,21 @@ def _out(what: str) -> Option:
 
 
 _SEED = _option("--seed", type=random_seed, default=0, help=SEED_HELP)
+_JOBS = _option(
+    "--jobs",
+    type=int_at_least(1),
+    metavar="N",
+    help="participants (and other independent fits) run at once on this machine, "
+    "or in flight on the cluster of --scheduler (default: 1; the results do not "
+    "depend on it)",
+)
+_SCHEDULER = _option(
+    "--scheduler",
+    metavar="ADDRESS",
+    help="run the independent fits on the Dask cluster whose scheduler listens at "
+    "ADDRESS, e.g. tcp://10.0.0.5:8786 (needs tme[distributed]; default: this "
+    "machine)",
+)
 _QUIET = _option("--quiet", action="store_true", help=QUIET_HELP)
 
 
@@ -185,6 +209,8 @@ EXPERIMENTS = (
                 help="virtual participants (default: 9, or 2 with --quick)",
             ),
             _SEED,
+            _JOBS,
+            _SCHEDULER,
             _out("tmg.csv and the figure"),
             _option(
                 "--parameters",
@@ -214,6 +240,8 @@ EXPERIMENTS = (
             ),
             _quick("1 participant, 40 s of simulated time per task, smaller models"),
             _SEED,
+            _JOBS,
+            _SCHEDULER,
             _out("teleop_trials.csv and the figure"),
             _QUIET,
         ),
@@ -235,7 +263,13 @@ def _runner(experiment: Experiment) -> Callable[[argparse.Namespace], int]:
         if args.out is not None:
             check_output_path(args.out, directory=True)
             args.out = Path(args.out)
-        experiment.run(args)
+        jobs, scheduler = getattr(args, "jobs", None), getattr(args, "scheduler", None)
+        with contextlib.ExitStack() as stack:
+            try:
+                stack.enter_context(workers(jobs, scheduler))
+            except ImportError as err:  # main reads ImportError as a broken install
+                raise CliError(str(err)) from None
+            experiment.run(args)
         return 0
 
     return run

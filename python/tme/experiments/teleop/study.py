@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +20,7 @@ from ...datasets.tmg import (
     preprocess,
     simulate_recording,
 )
+from ...parallel import iter_tasks
 from ...validation import check_int
 from ..common import (
     Progress,
@@ -302,12 +303,95 @@ class TeleopResult:
     total_time: float = 0.0
 
 
+class _ParticipantRun(NamedTuple):
+    """What one participant's task returns to :func:`run_teleop`."""
+
+    training: dict[str, Any] | None
+    trials: list[Any]
+    traces: dict[str, Any]
+    train_s: float
+    trials_s: float
+
+
+def _run_participant(
+    pid: int,
+    s: TeleopSettings,
+    make: Callable[[bytes, dict[str, Any]], Any],
+    make_oracle: Callable[[dict[str, Any]], Any],
+) -> _ParticipantRun:
+    """Train and run every task for participant ``pid`` (one task of
+    :func:`run_teleop`: a function of its arguments, for joblib's workers)."""
+    t_part = time.perf_counter()
+    p = s.parameters
+    plotted = s.plotted_task
+    rng = np.random.default_rng(np.random.SeedSequence(s.seed, spawn_key=(pid,)))
+    anatomy = Anatomy.draw(pid, rng, p, TELEOP_MOVEMENTS)
+    models, training = None, None
+    if any(m != "oracle" for m in s.methods):
+        models = train_models(anatomy, rng, s)
+        training = {
+            "participant": pid,
+            "hyperparameters": models.hyperparameters,
+            "offline_rmse": models.offline_rmse,
+            "train_time": models.train_time,
+            "warnings": models.warnings,
+            "n_train": models.n_train,
+            "scale": models.scale,
+        }
+    t_trials = time.perf_counter()
+    shift_rng = np.random.default_rng(
+        np.random.SeedSequence(s.seed, spawn_key=(pid, 1))
+    )
+    session = anatomy.shifted(shift_rng.normal(0, p.session_shift, 2))
+    scale = models.scale if models is not None else 1.0
+    trials, traces = [], {}
+    for method in s.methods:
+        for ti, task in enumerate(s.tasks):
+            person = ScriptedParticipant(
+                session,
+                task,
+                s.rate_hz,
+                s.participant,
+                np.random.default_rng(
+                    np.random.SeedSequence(s.seed, spawn_key=(pid, 2, ti))
+                ),
+                s.world,
+            )
+            if method == "oracle":
+                cfg = controller_config(s.rate_hz, 1.0, task.holding, cutoff_hz=None)
+                ctrl: Any = OracleController(make_oracle(cfg), person)
+            else:
+                assert models is not None
+                cfg = controller_config(
+                    s.rate_hz, 1.0 / scale, task.holding, cutoff_hz=s.cutoff_hz
+                )
+                ctrl = make(models.model_bytes[method], cfg)
+            record = pid == 0 and ti == plotted
+            trial = run_trial(
+                ctrl,
+                person,
+                World(task, s.world),
+                s.rate_hz,
+                s.task_s,
+                method=method,
+                participant_id=pid,
+                record=record,
+            )
+            if record:
+                traces[method] = trial.trace or {}
+                trial.trace = None
+            trials.append(trial)
+    now = time.perf_counter()
+    return _ParticipantRun(training, trials, traces, t_trials - t_part, now - t_trials)
+
+
 def run_teleop(
     settings: TeleopSettings | None = None,
     *,
     controller_factory: Callable[[bytes, dict[str, Any]], Any] | None = None,
     mapper_factory: Callable[[dict[str, Any]], Any] | None = None,
     progress: Progress | None = None,
+    n_jobs: int | None = None,
 ) -> TeleopResult:
     """Train TME and RR per virtual participant and run the tasks with each.
 
@@ -324,6 +408,10 @@ def run_teleop(
     progress : callable, optional
         Called with a summary line after each participant (e.g. a
         :func:`tme.experiments.common.progress_lines` callback).
+    n_jobs : int or None, default=None
+        Participants run at once, through joblib (:mod:`tme.parallel`; None:
+        one, unless a ``joblib.parallel_config`` context says otherwise). Each
+        participant draws from its own seeds, so the results do not depend on it.
 
     Returns
     -------
@@ -331,84 +419,24 @@ def run_teleop(
     """
     t_start = time.perf_counter()
     s = TeleopSettings() if settings is None else settings
-    p = s.parameters
     make = make_controller if controller_factory is None else controller_factory
     make_oracle = make_mapper if mapper_factory is None else mapper_factory
-    plotted = s.plotted_task
-    result = TeleopResult(s, plot_task=s.tasks[plotted].name)
-    for pid in range(s.n_participants):
-        t_part = time.perf_counter()
-        rng = np.random.default_rng(np.random.SeedSequence(s.seed, spawn_key=(pid,)))
-        anatomy = Anatomy.draw(pid, rng, p, TELEOP_MOVEMENTS)
-        models = None
-        if any(m != "oracle" for m in s.methods):
-            models = train_models(anatomy, rng, s)
-            result.training.append(
-                {
-                    "participant": pid,
-                    "hyperparameters": models.hyperparameters,
-                    "offline_rmse": models.offline_rmse,
-                    "train_time": models.train_time,
-                    "warnings": models.warnings,
-                    "n_train": models.n_train,
-                    "scale": models.scale,
-                }
-            )
-        t_trials = time.perf_counter()
-        shift_rng = np.random.default_rng(
-            np.random.SeedSequence(s.seed, spawn_key=(pid, 1))
-        )
-        session = anatomy.shifted(shift_rng.normal(0, p.session_shift, 2))
-        scale = models.scale if models is not None else 1.0
-        for method in s.methods:
-            for ti, task in enumerate(s.tasks):
-                person = ScriptedParticipant(
-                    session,
-                    task,
-                    s.rate_hz,
-                    s.participant,
-                    np.random.default_rng(
-                        np.random.SeedSequence(s.seed, spawn_key=(pid, 2, ti))
-                    ),
-                    s.world,
-                )
-                if method == "oracle":
-                    cfg = controller_config(
-                        s.rate_hz, 1.0, task.holding, cutoff_hz=None
-                    )
-                    ctrl: Any = OracleController(make_oracle(cfg), person)
-                else:
-                    assert models is not None
-                    cfg = controller_config(
-                        s.rate_hz, 1.0 / scale, task.holding, cutoff_hz=s.cutoff_hz
-                    )
-                    ctrl = make(models.model_bytes[method], cfg)
-                record = pid == 0 and ti == plotted
-                trial = run_trial(
-                    ctrl,
-                    person,
-                    World(task, s.world),
-                    s.rate_hz,
-                    s.task_s,
-                    method=method,
-                    participant_id=pid,
-                    record=record,
-                )
-                if record:
-                    result.traces[method] = trial.trace or {}
-                    trial.trace = None
-                result.trials.append(trial)
+    result = TeleopResult(s, plot_task=s.tasks[s.plotted_task].name)
+    tasks = [(pid, s, make, make_oracle) for pid in range(s.n_participants)]
+    for pid, run in enumerate(iter_tasks(_run_participant, tasks, n_jobs)):
+        if run.training is not None:
+            result.training.append(run.training)
+        result.traces.update(run.traces)
+        result.trials.extend(run.trials)
         if progress is not None:
-            done = [t for t in result.trials if t.participant == pid]
             summary = ", ".join(
-                f"{m} {sum(t.success for t in done if t.method == m)}/"
-                f"{sum(1 for t in done if t.method == m)}"
+                f"{m} {sum(t.success for t in run.trials if t.method == m)}/"
+                f"{sum(1 for t in run.trials if t.method == m)}"
                 for m in s.methods
             )
-            now = time.perf_counter()
             progress(
                 f"participant {pid}: successes {summary} (training "
-                f"{t_trials - t_part:.1f} s, trials {now - t_trials:.1f} s)"
+                f"{run.train_s:.1f} s, trials {run.trials_s:.1f} s)"
             )
     result.total_time = time.perf_counter() - t_start
     return result
