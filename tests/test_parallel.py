@@ -98,3 +98,19 @@ def test_a_scheduler_without_distributed_says_what_to_install(
 def test_jobs_must_be_a_positive_integer(capsys, jobs):
     assert main(["teleop", "--quick", "--jobs", jobs]) == 2
     assert "--jobs must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_shapes_fits_in_parallel_give_the_sequential_results():
+    from tme.experiments.shapes import ShapesSettings, run_shapes
+
+    settings = ShapesSettings(
+        size=16,
+        n_per_expert=40,
+        ranks=(1, 2),
+        protocols=("true-assignments", "trr-start"),
+        max_iter=5,
+    )
+    seq, par = run_shapes(settings), run_shapes(settings, n_jobs=2)
+    assert [(f.protocol, f.label, f.rmse_all) for f in seq.fits] == [
+        (f.protocol, f.label, f.rmse_all) for f in par.fits
+    ]

@@ -162,3 +162,30 @@ def test_a_dask_cluster_gives_the_sequential_choices():
     assert len(stream.data) > 0  # the candidates did run on the workers
     assert rows_without_times(seq) == rows_without_times(on_cluster)
     assert np.array_equal(seq.predict(X), on_cluster.predict(X))
+
+
+# ------------------------------------------------------------ command line
+
+
+def test_fit_command_holds_out_whole_groups(tmp_path, capsys):
+    from tme.cli import main
+
+    X, y = two_regimes()
+    data = tmp_path / "data.npz"
+    np.savez(data, X=X, y=y, rep=np.arange(len(y)) // 40)
+    out = tmp_path / "m.tme"
+    argv = ["fit", str(data), "-o", str(out), "--rank", "auto", "--max-rank", "2"]
+    status = main([*argv, "--groups-key", "rep", "--jobs", "2", "--max-iter", "10"])
+    assert status == 0, capsys.readouterr().err
+    assert "expert 0 rank" in capsys.readouterr().out
+    assert tme.load(out).n_experts_ == 2
+    assert main([*argv, "--groups-key", "no-such-key"]) == 2
+    assert "no-such-key" in capsys.readouterr().err
+    status = main(
+        ["fit", str(data), "-o", str(out), "--model", "trr", "--groups-key", "rep"]
+    )
+    assert status == 2
+    assert (
+        "--groups-key gives the held-out groups of --model tme"
+        in capsys.readouterr().err
+    )

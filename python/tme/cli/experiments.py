@@ -188,6 +188,8 @@ EXPERIMENTS = (
                 "(default: 1)",
             ),
             _SEED,
+            _JOBS,
+            _SCHEDULER,
             _out("shapes.csv and the figures"),
             _option(
                 "--quiet",

@@ -146,6 +146,15 @@ def fit_command(args: argparse.Namespace) -> int:
         key = args.labels_key or "labels"
         labels = read_input(args.labels or args.data, key, FIT_FORMATS)
     labels = check_fit_data(args, X, y, labels)
+    groups = None
+    if args.groups_key is not None:
+        if args.model != "tme":
+            raise CliError(
+                f"--groups-key gives the held-out groups of --model tme; found "
+                f"--model {args.model}"
+            )
+        groups = read_input(args.data, args.groups_key, FIT_FORMATS)
+        check_values(groups, f"{args.data}: {args.groups_key}")
 
     from .. import TensorLogisticRegression, TensorMixtureOfExperts, TensorRidge
 
@@ -167,9 +176,10 @@ def fit_command(args: argparse.Namespace) -> int:
             max_rank=args.max_rank,
             max_experts=args.max_experts,
             validation_fraction=args.validation_fraction,
+            n_jobs=args.jobs,
             **common,
         )
-        fit_kwargs = {"init_labels": labels}
+        fit_kwargs = {"init_labels": labels, "groups": groups}
     else:
         cls = TensorRidge if args.model == "trr" else TensorLogisticRegression
         est = cls(rank=args.rank, alpha=args.alpha, **common)
@@ -381,6 +391,21 @@ def add_model_commands(sub: Any) -> None:
         default=0.2,
         help="share of the samples held out to choose starts, ranks and experts "
         "(tme; default: 0.2)",
+    )
+    fit_parser.add_argument(
+        "--groups-key",
+        default=None,
+        metavar="KEY",
+        help="name of an array in the .npz with the group of each sample (e.g. its "
+        "repetition): held-out choices then hold out whole groups (tme; default: "
+        "none, random samples)",
+    )
+    fit_parser.add_argument(
+        "--jobs",
+        type=positive,
+        default=None,
+        metavar="N",
+        help="candidates of a held-out choice fitted at once (tme; default: 1)",
     )
     fit_parser.add_argument(
         "--alpha",

@@ -15,6 +15,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ... import TensorMixtureOfExperts
 from ...datasets import make_tme_data, shape_image
+from ...parallel import iter_tasks
 from ..common import Progress, recorded_warnings, rmse
 from .settings import EXPERT_SHAPES, GATE_SHAPE, ShapesSettings
 
@@ -277,7 +278,9 @@ def fit_one(
 
 
 def run_shapes(
-    settings: ShapesSettings | None = None, progress: Progress | None = None
+    settings: ShapesSettings | None = None,
+    progress: Progress | None = None,
+    n_jobs: int | None = None,
 ) -> ShapesResult:
     """Run the 2-D shapes experiment: ME and TME at every rank pair and protocol.
 
@@ -287,6 +290,10 @@ def run_shapes(
         Default: ``ShapesSettings()``, the paper's setting.
     progress : callable, optional
         Called with a one-line message after each fit.
+    n_jobs : int or None, default=None
+        Fits run at once, through joblib (:mod:`tme.parallel`; None: one, unless
+        a ``joblib.parallel_config`` context says otherwise). Every fit is
+        seeded by the settings, so the results do not depend on it.
 
     Returns
     -------
@@ -319,15 +326,18 @@ def run_shapes(
     if settings.include_me:
         jobs.append(("ME", None))
     jobs += [("TME", pair) for pair in settings.rank_pairs_fitted]
-    for protocol in settings.protocols:
-        for model, ranks in jobs:
-            fit = fit_one(data, model, ranks, protocol, settings)
-            result.fits.append(fit)
-            if progress is not None:
-                progress(
-                    f"{protocol} / {fit.label}: expert RMSE "
-                    f"{fit.rmse_experts_pooled:.4f}, gate RMSE {fit.rmse_gate:.4f}, "
-                    f"{fit.fit_time:.2f} s"
-                )
+    tasks = [
+        (data, model, ranks, protocol, settings)
+        for protocol in settings.protocols
+        for model, ranks in jobs
+    ]
+    for task, fit in zip(tasks, iter_tasks(fit_one, tasks, n_jobs), strict=True):
+        result.fits.append(fit)
+        if progress is not None:
+            progress(
+                f"{task[3]} / {fit.label}: expert RMSE "
+                f"{fit.rmse_experts_pooled:.4f}, gate RMSE {fit.rmse_gate:.4f}, "
+                f"{fit.fit_time:.2f} s"
+            )
     result.total_time = time.perf_counter() - t_start
     return result

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ...parallel import iter_tasks
 from ..common import Progress
 from .recovery import run_shapes
 from .settings import ShapesSettings
@@ -54,7 +55,9 @@ class SweepResult:
 
 
 def run_sweeps(
-    settings: ShapesSettings | None = None, progress: Progress | None = None
+    settings: ShapesSettings | None = None,
+    progress: Progress | None = None,
+    n_jobs: int | None = None,
 ) -> SweepResult:
     """Figure 4-like sweeps: RMSE against the sample size and the noise level.
 
@@ -69,6 +72,8 @@ def run_sweeps(
         Default: ``ShapesSettings()``.
     progress : callable, optional
         Called with a message after each point.
+    n_jobs : int or None, default=None
+        Points (data sets) run at once, through joblib (:mod:`tme.parallel`).
 
     Returns
     -------
@@ -79,37 +84,43 @@ def run_sweeps(
     result = SweepResult(settings)
     points = [("n_per_expert", n, settings.noise) for n in settings.sweep_n_per_expert]
     points += [("noise", settings.n_per_expert, v) for v in settings.sweep_noise]
-    for variable, n_per_expert, noise in points:
-        for seed in settings.sweep_seeds:
-            one = dataclasses.replace(
-                settings,
-                n_per_expert=n_per_expert,
-                noise=noise,
-                protocols=(settings.sweep_protocol,),
-                seed=seed,
-                rank_pairs=(settings.sweep_rank,),
-                include_me=True,
-            )
-            for f in run_shapes(one).fits:
-                result.points.append(
-                    SweepPoint(
-                        variable=variable,
-                        value=float(
-                            n_per_expert if variable == "n_per_expert" else noise
-                        ),
-                        seed=int(seed),
-                        label=f.label,
-                        rmse_experts_pooled=f.rmse_experts_pooled,
-                        rmse_gate=f.rmse_gate,
-                        rmse_all=f.rmse_all,
-                        fit_time=f.fit_time,
-                    )
+    runs = [
+        (variable, n_per_expert, noise, seed)
+        for variable, n_per_expert, noise in points
+        for seed in settings.sweep_seeds
+    ]
+    ones = [
+        dataclasses.replace(
+            settings,
+            n_per_expert=n_per_expert,
+            noise=noise,
+            protocols=(settings.sweep_protocol,),
+            seed=seed,
+            rank_pairs=(settings.sweep_rank,),
+            include_me=True,
+        )
+        for _, n_per_expert, noise, seed in runs
+    ]
+    done = iter_tasks(run_shapes, [(one,) for one in ones], n_jobs)
+    for (variable, n_per_expert, noise, seed), shapes in zip(runs, done, strict=True):
+        for f in shapes.fits:
+            result.points.append(
+                SweepPoint(
+                    variable=variable,
+                    value=float(n_per_expert if variable == "n_per_expert" else noise),
+                    seed=int(seed),
+                    label=f.label,
+                    rmse_experts_pooled=f.rmse_experts_pooled,
+                    rmse_gate=f.rmse_gate,
+                    rmse_all=f.rmse_all,
+                    fit_time=f.fit_time,
                 )
-                if progress is not None:
-                    progress(
-                        f"sweep {variable}: n_per_expert={n_per_expert}, "
-                        f"noise={noise:g}, seed {seed}, {f.label}: expert RMSE "
-                        f"{f.rmse_experts_pooled:.4f} ({f.fit_time:.2f} s)"
-                    )
+            )
+            if progress is not None:
+                progress(
+                    f"sweep {variable}: n_per_expert={n_per_expert}, "
+                    f"noise={noise:g}, seed {seed}, {f.label}: expert RMSE "
+                    f"{f.rmse_experts_pooled:.4f} ({f.fit_time:.2f} s)"
+                )
     result.total_time = time.perf_counter() - t_start
     return result
