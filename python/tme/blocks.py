@@ -11,6 +11,7 @@ or multinomial-logistic problem on the features computed here.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,11 +41,13 @@ def block_features_many(
     n, i_d, q = unfolded.shape
     krs = [other_modes_khatri_rao(f, mode) for f in factor_sets]  # (G, q, R) each
     cols = np.concatenate([np.swapaxes(k, 0, 1).reshape(q, -1) for k in krs], axis=1)
-    z = unfolded.reshape(n * i_d, q) @ cols
+    # (sum G R, n I_d): OpenBLAS runs this product 20-40 % faster than the
+    # (n I_d, sum G R) one, and either needs one reordering copy per set
+    zt = cols.T @ unfolded.reshape(n * i_d, q).T
     out, start = [], 0
     for k in krs:
         g, _, r = k.shape
-        part = z[:, start : start + g * r].reshape(n, i_d, g, r).transpose(2, 0, 1, 3)
+        part = zt[start : start + g * r].reshape(g, r, n, i_d).transpose(0, 2, 3, 1)
         out.append(np.ascontiguousarray(part).reshape(g, n, i_d * r))
         start += g * r
     return out
@@ -153,7 +156,19 @@ def softmax_block(
         out[k * f :] = grad.sum(axis=0)
         return loss + alpha * float(c.ravel() @ c.ravel()), out
 
-    theta0 = np.concatenate([coef.ravel(), bias])
+    theta, loss, converged = _minimize_block(
+        fun, np.concatenate([coef.ravel(), bias]), maxiter, tol
+    )
+    return theta[: k * f].reshape(k, f), theta[k * f :].copy(), loss, converged
+
+
+def _minimize_block(
+    fun: Callable[[Array], tuple[float, Array]],
+    theta0: Array,
+    maxiter: int,
+    tol: float,
+) -> tuple[Array, float, bool]:
+    """L-BFGS from ``theta0``; the start when L-BFGS ends anywhere worse."""
     f0 = fun(theta0)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LinAlgWarning)
@@ -165,11 +180,64 @@ def softmax_block(
             options={"maxiter": maxiter, "gtol": tol, "ftol": tol * 1e-3},
         )
     if np.isfinite(res.fun) and res.fun <= f0:
-        theta, loss = res.x, float(res.fun)
-    else:
-        theta, loss = theta0, f0
-    converged = res.nit < maxiter
-    return theta[: k * f].reshape(k, f), theta[k * f :].copy(), loss, converged
+        return res.x, float(res.fun), res.nit < maxiter
+    return theta0, f0, res.nit < maxiter
+
+
+def samples_form(unfolded: Array, groups: int, rank: int) -> bool:
+    """Whether a softmax block of ``groups`` CP tensors of rank ``rank`` reads less
+    memory from the samples themselves than from its features (A): the features
+    hold ``groups * rank`` columns per row of the mode-d unfolding, the samples
+    ``P / I_d``. Each L-BFGS evaluation is one pass over either, memory-bound."""
+    return groups * rank > unfolded.shape[2]
+
+
+def softmax_block_samples(
+    unfolded: Array,
+    factors: list[Array],
+    mode: int,
+    bias: Array,
+    targets: Array,
+    weights: Array,
+    alpha: float,
+    maxiter: int,
+    tol: float,
+) -> tuple[Array, Array, float, bool, Array]:
+    """:func:`softmax_block` on the samples instead of the features: the same
+    objective and gradient (eq. (C)), never the (K, n, I_d R) features.
+
+    Logits ``a_nk = b_k + <X_n,(d), C_k B_k^T>``, one GEMM with the (n, P)
+    unfolding; the gradient ``(sum_n g_nk X_n,(d)) B_k``, one more. Warm-started
+    from ``factors[mode]``. Returns (coef (K, I_d R) in the column order of
+    :func:`block_features`, bias, loss, converged, logits (n, K)).
+    """
+    n, i_d, q = unfolded.shape
+    samples = unfolded.reshape(n, i_d * q)
+    kr = other_modes_khatri_rao(factors, mode)  # (K, q, R)
+    krt = np.swapaxes(kr, 1, 2)
+    k, _, r = kr.shape
+    f = i_d * r
+
+    def dense(theta: Array) -> Array:
+        # column (i, q) of the unfolding times C_k[i, :] . B_k[q, :]
+        return np.matmul(theta[: k * f].reshape(k, i_d, r), krt).reshape(k, -1)
+
+    def fun(theta: Array) -> tuple[float, Array]:
+        c = theta[: k * f]
+        logits = samples @ dense(theta).T + theta[k * f :]
+        loss, grad = softmax_loss(logits, targets, weights)
+        out = np.empty_like(theta)
+        moment = (grad.T @ samples).reshape(k, i_d, q)
+        out[: k * f] = np.matmul(moment, kr).ravel() + (2.0 * alpha) * c
+        out[k * f :] = grad.sum(axis=0)
+        return loss + alpha * float(c @ c), out
+
+    coef0 = np.swapaxes(factors[mode], 1, 2).reshape(k, -1)
+    theta, loss, converged = _minimize_block(
+        fun, np.concatenate([coef0.ravel(), bias]), maxiter, tol
+    )
+    logits = samples @ dense(theta).T + theta[k * f :]
+    return theta[: k * f].reshape(k, f), theta[k * f :].copy(), loss, converged, logits
 
 
 def cross_moment_start(
@@ -248,16 +316,27 @@ class Moments:
         self.cxx = np.empty((s, p, p))
         self.cyx = np.empty((s, p, Y.shape[1]))
         self.cyy = np.empty((s, Y.shape[1], Y.shape[1]))
+        n = Xc.shape[0]
+        # Blocks of rows small enough to stay in cache between centring them and
+        # their rank-update: one pass over the samples per set, linear in N.
+        rows = max(1, min(n, max(256, 2**18 // max(p, 1))))
+        buf = np.empty((rows, p))
         for i in range(s):
-            xw = Xc - self.xbar[i]
-            yw = Y - self.ybar[i]
             root = np.sqrt(weights[i])[:, None]
-            xs = xw * root
-            # symmetric rank-n update: half the work of a GEMM (upper triangle)
-            upper = dsyrk(1.0, xs.T)
+            ys = (Y - self.ybar[i]) * root
+            upper = np.zeros((p, p), order="F")
+            cyx = np.zeros((p, Y.shape[1]))
+            for a in range(0, n, rows):
+                b = min(a + rows, n)
+                xs = buf[: b - a]
+                np.subtract(Xc[a:b], self.xbar[i], out=xs)
+                xs *= root[a:b]
+                # symmetric rank update: half the work of a GEMM (upper triangle)
+                upper = dsyrk(1.0, xs.T, beta=1.0, c=upper, overwrite_c=1)
+                cyx += xs.T @ ys[a:b]
             self.cxx[i] = upper + np.triu(upper, 1).T
-            self.cyx[i] = xs.T @ (yw * root)
-            self.cyy[i] = (yw * weights[i][:, None]).T @ yw
+            self.cyx[i] = cyx
+            self.cyy[i] = ys.T @ ys
         flat = np.arange(p).reshape(shape)
         self._perm = [np.moveaxis(flat, d, 0).reshape(-1) for d in range(len(shape))]
         self._cxx_mode: dict[int, Array] = {}

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import log_softmax, logsumexp
 
-from . import algebra, blocks
+from . import algebra, blocks, vector_steps
 from .logistic import fit_softmax_factors, start_factors
 from .ridge import fit_ridge_factors
 
@@ -23,6 +23,7 @@ __all__ = [
     "n_free_parameters",
     "output_scale",
     "sample_log_likelihoods",
+    "stopping_rule",
 ]
 
 #: ALS sweeps of the experts in the first M-step (from the initial responsibilities):
@@ -34,6 +35,12 @@ _START_GATE_SWEEPS = 5
 _START_GATE_MAXITER = 50
 #: L-BFGS iterations per gate block in each EM iteration (warm-started).
 _GATE_BLOCK_MAXITER = 10
+#: The stall rule of :func:`stopping_rule`: EM also stops when the last
+#: STALL_WINDOW iterations raised F by at most STALL_FACTOR * tol * |F| each on
+#: average. Chosen on a weakly identified tactile TME (benches/python/bench_fit.py,
+#: "stall"), which rose 6 to 9 tol per iteration for 70 iterations.
+STALL_WINDOW = 10
+STALL_FACTOR = 10.0
 #: Responsibility mass (in samples) below which an expert counts as collapsed.
 COLLAPSE_MASS = 1.0
 
@@ -69,6 +76,39 @@ def log_gaussians(Y: NDArray, mu: NDArray, cov: NDArray) -> NDArray:
             + j * np.log(2.0 * np.pi)
         )
     return out
+
+
+def stopping_rule(history: list[float], tol: float) -> str:
+    """Whether EM stops after the last value of ``history`` (F after the start and
+    after each iteration so far): ``"converged"``, ``"stalled"`` or ``""``.
+
+    Converged: the last iteration raised F by at most ``tol * |F|``. Stalled: the
+    last ``STALL_WINDOW`` iterations together raised F by at most
+    ``STALL_WINDOW * STALL_FACTOR * tol * |F|``, i.e. by at most
+    ``STALL_FACTOR * tol`` relative per iteration on average: a weakly identified
+    fit creeping up a nearly flat ridge (the gate sharpening, say) a few ``tol``
+    at a time, which the first rule would let run to ``max_iter``
+    (docs/equations.md, "Stop"). ``tol = 0`` stops only when F stops rising.
+
+    Examples
+    --------
+    >>> stopping_rule([-100.0, -50.0], 1e-5)
+    ''
+    >>> stopping_rule([-100.0, -50.0, -50.0], 1e-5)
+    'converged'
+    >>> creep = [-1000.0 + 0.05 * i for i in range(12)]  # 5e-5 relative a step
+    >>> stopping_rule(creep[:10], 1e-5), stopping_rule(creep, 1e-5)
+    ('', 'stalled')
+    """
+    value = history[-1]
+    if len(history) >= 2 and history[-1] - history[-2] <= tol * abs(value):
+        return "converged"
+    w = STALL_WINDOW
+    if len(history) > w and value - history[-1 - w] <= w * STALL_FACTOR * tol * abs(
+        value
+    ):
+        return "stalled"
+    return ""
 
 
 def linear_parts(s: EMState, Xc: NDArray) -> tuple[NDArray, NDArray]:
@@ -110,6 +150,8 @@ class EMState:
     gate_logits: NDArray = field(init=False, repr=False)
     history: list[float] = field(default_factory=list)
     converged: bool = False
+    #: True when EM stopped on the stall rule (see :func:`stopping_rule`).
+    stalled: bool = False
     collapsed: set[int] = field(default_factory=set)
     init_used: str = ""
 
@@ -143,6 +185,9 @@ class EMProblem:
             [e for e in range(self.k) if ranks[e] == r] for r in sorted(set(ranks))
         ]
         self.use_moments = blocks.use_moments(shape, max(ranks), self.j)
+        # Order 1 (vector inputs): closed-form expert solves and a plain
+        # multinomial gate on the samples (tme.vector_steps), no ALS.
+        self.vector = len(shape) == 1
 
     # The first M-step: experts and gate fitted to the initial responsibilities.
     def start(self, resp: NDArray, rng: np.random.Generator) -> EMState:
@@ -150,6 +195,8 @@ class EMProblem:
         gate_factors, gate_bias = start_factors(
             self.Xc, resp, ones, self.shape, self.gate_rank, rng
         )
+        if self.vector:
+            return self._start_vector(resp, gate_factors, gate_bias)
         gate_factors, gate_bias, *_ = fit_softmax_factors(
             self.unfolded,
             resp,
@@ -201,7 +248,54 @@ class EMProblem:
         self._update_covariances(s, resp, moments)
         return s
 
+    def _start_vector(
+        self, resp: NDArray, gate_factors: list[NDArray], gate_bias: NDArray
+    ) -> EMState:
+        """The first M-step at order 1: the same optima as the ALS of
+        :meth:`start` (one mode is solved exactly in one step), in closed form."""
+        s = EMState(
+            gate_factors,
+            gate_bias,
+            [[] for _ in range(self.k)],  # set by _experts_vector
+            np.zeros((self.k, self.j)),
+            cov=np.stack([np.eye(self.j)] * self.k),
+        )
+        self._gate_vector(s, resp, _START_GATE_MAXITER)
+        self._experts_vector(s, resp)
+        self.forward(s)
+        self._update_covariances(s, resp, None)
+        return s
+
+    def _gate_vector(self, s: EMState, resp: NDArray, maxiter: int) -> None:
+        """Gate block at order 1. A rank-R order-1 gate is its dense weights
+        split evenly over the R slots (tme.vector_steps.spread_over_rank), so the
+        penalty on the dense weights is gate_alpha / R; the warm start from the
+        summed slots is no worse than the current factors, so F cannot fall."""
+        rank = self.gate_rank
+        coef, s.gate_bias = vector_steps.gate_weights(
+            self.Xc,
+            s.gate_factors[0].sum(axis=1),
+            s.gate_bias,
+            resp,
+            self.gate_alpha / rank,
+            maxiter,
+            1e-6,
+        )
+        s.gate_factors[0] = vector_steps.spread_over_rank(coef, rank)
+
+    def _experts_vector(self, s: EMState, resp: NDArray) -> None:
+        """Exact expert M-step at order 1, every output at once (eq. (E1))."""
+        for e in range(self.k):
+            rank = self.ranks[e]
+            weights, s.expert_bias[e] = vector_steps.expert_weights(
+                self.Xc, self.Y, resp[:, e], s.cov[e], self.expert_alpha / rank
+            )
+            s.expert_factors[e] = [vector_steps.spread_over_rank(weights, rank)]
+
     def run_em(self, s: EMState, max_iter: int, tol: float, verbose: int) -> None:
+        """EM iterations from ``s`` until :func:`stopping_rule` stops them or
+        ``max_iter`` have run; ``s.history`` gets F after the start and after
+        each iteration, ``s.converged`` and ``s.stalled`` say which rule fired."""
         resp, value = self.e_step(s)
         s.history = [value]
         for it in range(1, max_iter + 1):
@@ -210,8 +304,9 @@ class EMProblem:
             s.history.append(value)
             if verbose:
                 print(f"EM iteration {it}: penalised log-likelihood {value:.6f}")
-            if value - s.history[-2] <= tol * abs(value):
-                s.converged = True
+            rule = stopping_rule(s.history, tol)
+            if rule:
+                s.converged, s.stalled = True, rule == "stalled"
                 return
 
     def forward(self, s: EMState) -> None:
@@ -243,6 +338,12 @@ class EMProblem:
         ones = np.ones(self.n)
         mass = resp.sum(axis=0)
         s.collapsed.update(int(e) for e in np.flatnonzero(mass < COLLAPSE_MASS))
+        if self.vector:
+            self._gate_vector(s, resp, _GATE_BLOCK_MAXITER)
+            self._experts_vector(s, resp)
+            self.forward(s)
+            self._update_covariances(s, resp, None)
+            return
         prec = np.linalg.inv(s.cov)  # (K, J, J)
         # ratio[k, j, l] = S_jl / S_jj off the diagonal: the precision correction
         # of the targets in eq. (E)
@@ -251,30 +352,33 @@ class EMProblem:
         moments = None
         if self.use_moments:
             moments = blocks.Moments(self.Xc, self.Y, resp.T, self.shape)
+        gate_args = (resp, ones, self.gate_alpha, _GATE_BLOCK_MAXITER, 1e-6)
         for d in range(len(self.shape)):
-            sets = [s.gate_factors]
+            # the gate reads the samples where its features would be larger
+            on_samples = blocks.samples_form(self.unfolded[d], self.k, self.gate_rank)
+            sets = [] if on_samples else [s.gate_factors]
             if moments is None:
                 sets += [self._stacked(s, group) for group in self.groups]
-            feats = blocks.block_features_many(self.unfolded[d], sets, d)
-            z = feats[0]
-            coef = np.swapaxes(s.gate_factors[d], 1, 2).reshape(self.k, -1)
-            coef, s.gate_bias, _, _ = blocks.softmax_block(
-                z,
-                coef,
-                s.gate_bias,
-                resp,
-                ones,
-                self.gate_alpha,
-                _GATE_BLOCK_MAXITER,
-                1e-6,
-            )
+            feats = []
+            if sets:
+                feats = blocks.block_features_many(self.unfolded[d], sets, d)
+            if on_samples:
+                coef, s.gate_bias, _, _, s.gate_logits = blocks.softmax_block_samples(
+                    self.unfolded[d], s.gate_factors, d, s.gate_bias, *gate_args
+                )
+            else:
+                z = feats.pop(0)
+                coef = np.swapaxes(s.gate_factors[d], 1, 2).reshape(self.k, -1)
+                coef, s.gate_bias, _, _ = blocks.softmax_block(
+                    z, coef, s.gate_bias, *gate_args
+                )
+                s.gate_logits = np.matmul(z, coef[:, :, None])[:, :, 0].T + s.gate_bias
             s.gate_factors[d] = np.swapaxes(
                 coef.reshape(self.k, -1, self.gate_rank), 1, 2
             ).copy()
-            s.gate_logits = np.matmul(z, coef[:, :, None])[:, :, 0].T + s.gate_bias
             for i, group in enumerate(self.groups):
                 if moments is None:
-                    self._expert_block_direct(s, resp, ratio, group, d, feats[1 + i])
+                    self._expert_block_direct(s, resp, ratio, group, d, feats[i])
                 else:
                     self._expert_block_moments(s, moments, ratio, group, d)
         algebra.rebalance(s.gate_factors)  # same gate, smaller penalty

@@ -66,11 +66,15 @@ def fit_softmax_factors(
     for sweep in range(1, max_sweeps + 1):
         blocks_converged = True
         for d in range(n_modes):
-            z = blocks.block_features(unfolded[d], factors, d)
-            coef = np.swapaxes(factors[d], 1, 2).reshape(k, -1)
-            coef, bias, loss, ok = blocks.softmax_block(
-                z, coef, bias, targets, weights, alpha, block_maxiter, tol
-            )
+            args = (targets, weights, alpha, block_maxiter, tol)
+            if blocks.samples_form(unfolded[d], k, rank):
+                coef, bias, loss, ok, _ = blocks.softmax_block_samples(
+                    unfolded[d], factors, d, bias, *args
+                )
+            else:
+                z = blocks.block_features(unfolded[d], factors, d)
+                coef = np.swapaxes(factors[d], 1, 2).reshape(k, -1)
+                coef, bias, loss, ok = blocks.softmax_block(z, coef, bias, *args)
             blocks_converged &= ok
             factors[d] = np.swapaxes(coef.reshape(k, -1, rank), 1, 2).copy()
             data_loss = loss - alpha * float(np.sum(coef * coef))

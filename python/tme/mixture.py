@@ -82,7 +82,11 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         Maximum number of EM iterations.
     tol : float, default=1e-5
         EM stops when the penalised log-likelihood rises by less than ``tol``
-        times its absolute value.
+        times its absolute value in one iteration, or stalls: rises by less
+        than ``10 * tol`` times its absolute value per iteration on average over
+        the last 10 iterations (a weakly identified fit that creeps; see
+        ``tme.em.stopping_rule`` and docs/equations.md, "Stop"). Both count as
+        converged; ``tol=0`` stops only when it no longer rises.
     init : {"auto", "labels", "subspace", "trr", "kmeans", "random"}, default="auto"
         Initial responsibilities, to which the first M-step fits each expert and
         the gate (docs/equations.md, "Starts"). ``"labels"``: from
