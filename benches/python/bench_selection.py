@@ -16,14 +16,16 @@ c. ranks ``"auto"`` (``max_rank=3``) on the simulated tactile participants of
    held out by whole repetitions (``groups``), against every fixed (gate, expert)
    rank pair in 1..3: test RMSE on the transitions of each, the ratio of the chosen
    ranks' RMSE to the best fixed pair's (target: at most 1.05 for every
-   participant).
-d. ``n_experts="auto"`` (``max_experts=8``, ranks 1, no labels, held out by
-   repetition) on the same participants: the number chosen (target: 6).
+   participant). ``--held-out`` says what is held out: whole stimulus cycles
+   (default), whole repetitions (between which the simulated bracelet moves) or
+   random samples.
+d. ``n_experts="auto"`` (``max_experts=8``, ranks 1, no labels, held out as in
+   c) on the same participants: the number chosen (target: 6).
 
 BLAS is pinned to one thread (set before NumPy is imported). Usage::
 
     python benches/python/bench_selection.py [--part a|b|c|d] [--seeds 0 1 2] \
-        [--participants 0 1 ... 8]
+        [--participants 0 1 ... 8] [--held-out cycle|repetition|random]
 """
 
 from __future__ import annotations
@@ -111,9 +113,19 @@ def _quiet_fit(model: tme.TensorMixtureOfExperts, *args, **kw) -> float:
         return time.perf_counter() - t0
 
 
-def part_c(participants: list[int]) -> None:
+def _held_out_groups(d, held_out: str):
+    """The ``groups`` of a fit: whole repetitions, whole stimulus cycles (a
+    movement in one repetition), or None (random samples)."""
+    if held_out == "repetition":
+        return d.groups
+    if held_out == "cycle":
+        return d.groups * (int(d.labels.max()) + 1) + d.labels
+    return None
+
+
+def part_c(participants: list[int], held_out: str) -> None:
     print("c. ranks 'auto' (max_rank 3) on the tactile participants, labels start,")
-    print("   held out by repetition, against the fixed (gate, expert) rank pairs")
+    print(f"   held out by {held_out}, against the fixed (gate, expert) rank pairs")
     print(
         "| participant | chosen (gate; experts) | chosen RMSE | best fixed pair | "
         "best fixed RMSE | ratio | auto s | RMSE per fixed pair |"
@@ -129,7 +141,11 @@ def part_c(participants: list[int]) -> None:
             fixed[g, e] = rmse(model.predict(d.X_test), y_test)
         auto = tme.TensorMixtureOfExperts(6, "auto", "auto", max_rank=3, random_state=0)
         seconds = _quiet_fit(
-            auto, d.X_train, d.Y_train, init_labels=d.labels, groups=d.groups
+            auto,
+            d.X_train,
+            d.Y_train,
+            init_labels=d.labels,
+            groups=_held_out_groups(d, held_out),
         )
         chosen = rmse(auto.predict(d.X_test), y_test)
         best = min(fixed, key=fixed.get)
@@ -144,16 +160,18 @@ def part_c(participants: list[int]) -> None:
     print(f"worst ratio: {worst:.3f} (target: at most 1.05)")
 
 
-def part_d(participants: list[int]) -> None:
+def part_d(participants: list[int], held_out: str) -> None:
     print("d. n_experts='auto' (max_experts 8, ranks 1, no labels) on the tactile")
-    print("   participants, held out by repetition")
+    print(f"   participants, held out by {held_out}")
     print("| participant | chosen K | held-out per K | seconds |")
     print("| --- | --- | --- | --- |")
     hits = 0
     for p in participants:
         _, d, _ = participant_data(p, TmgSettings())
         model = tme.TensorMixtureOfExperts("auto", 1, 1, max_experts=8, random_state=0)
-        seconds = _quiet_fit(model, d.X_train, d.Y_train, groups=d.groups)
+        seconds = _quiet_fit(
+            model, d.X_train, d.Y_train, groups=_held_out_groups(d, held_out)
+        )
         scores = ", ".join(
             f"{r['n_experts']}: {r['held_out']:.3f}"
             for r in model.selection_
@@ -169,6 +187,9 @@ def main() -> None:
     parser.add_argument("--part", choices=("a", "b", "c", "d"), default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--participants", type=int, nargs="+", default=list(range(9)))
+    parser.add_argument(
+        "--held-out", choices=("repetition", "cycle", "random"), default="cycle"
+    )
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, one BLAS thread")
     if args.part in (None, "a"):
@@ -176,9 +197,9 @@ def main() -> None:
     if args.part in (None, "b"):
         part_b(args.seeds)
     if args.part in (None, "c"):
-        part_c(args.participants)
+        part_c(args.participants, args.held_out)
     if args.part in (None, "d"):
-        part_d(args.participants)
+        part_d(args.participants, args.held_out)
 
 
 if __name__ == "__main__":
