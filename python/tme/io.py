@@ -12,7 +12,6 @@ import json
 import os
 import struct
 from dataclasses import dataclass, field
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -24,6 +23,8 @@ from .exceptions import ModelFormatError
 from .files import write_atomic
 
 if TYPE_CHECKING:
+    import onnx
+    from numpy.typing import DTypeLike
     from typing_extensions import Self
 
     from ._core import Predictor
@@ -47,6 +48,10 @@ PathLike = str | os.PathLike
 
 def package_version() -> str:
     """Installed version of tme (``"unknown"`` when run from a source tree)."""
+    # imported here: importlib.metadata costs a tenth of a second at start-up,
+    # which a process that only predicts (tme.runtime) should not pay
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
         return version("tme")
     except PackageNotFoundError:  # pragma: no cover - source tree without install
@@ -126,8 +131,8 @@ class FileContent:
 
 
 class ModelFileMixin:
-    """Model files for the estimators: ``to_bytes``, ``save``, ``to_predictor``
-    and the class method ``from_model_file``.
+    """Model files for the estimators: ``to_bytes``, ``save``, ``to_predictor``,
+    ``to_onnx`` and the class method ``from_model_file``.
 
     An estimator sets ``model_kind`` and implements ``_file_content`` (what it
     writes) and ``_restore`` (how it takes back what :func:`read_model` hands
@@ -213,6 +218,42 @@ class ModelFileMixin:
         from ._core import Predictor
 
         return Predictor.from_bytes(self.to_bytes())
+
+    def to_onnx(self, dtype: DTypeLike = np.float64) -> onnx.ModelProto:
+        """The fitted model as an ONNX graph of its forward pass (needs ``onnx``).
+
+        The graph computes what :meth:`to_predictor` computes, from the same model
+        file: one input ``"X"`` (N, P), the samples flattened in C order; outputs
+        ``"y"`` (trr), ``"probabilities"`` (tlr), or ``"y"`` and ``"gate"`` (tme).
+        Opset 13; see :func:`tme.export_onnx.model_to_onnx` and docs/deploy.md.
+
+        Parameters
+        ----------
+        dtype : {numpy.float64, numpy.float32}, default=numpy.float64
+            Element type of the input, the weights and the outputs.
+
+        Returns
+        -------
+        onnx.ModelProto
+
+        Raises
+        ------
+        sklearn.exceptions.NotFittedError
+            When the estimator is not fitted.
+        ImportError
+            When ``onnx`` is not installed (``pip install 'tme[onnx]'``).
+
+        Examples
+        --------
+        >>> import numpy as np, tme
+        >>> X, y = np.random.default_rng(0).normal(size=(50, 2, 3)), np.arange(50.0)
+        >>> graph = tme.TensorRidge().fit(X, y).to_onnx(dtype=np.float32)
+        >>> graph.graph.input[0].name, graph.opset_import[0].version
+        ('X', 13)
+        """
+        from .export_onnx import model_to_onnx
+
+        return model_to_onnx(read_model(self.to_bytes()), dtype=dtype)
 
     def save(self, path: PathLike) -> Path:
         """Write the fitted model to ``path`` (format v1, safetensors).

@@ -1,0 +1,72 @@
+"""The inference-only runtime (tme.runtime) and the lazy package: predicting
+imports neither scikit-learn nor SciPy, and every name of tme still resolves."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import tme
+
+HEAVY = ("sklearn", "scipy")
+
+
+def modules_after(code: str) -> set[str]:
+    """Top-level packages imported by a fresh interpreter running ``code``."""
+    out = subprocess.run(
+        [sys.executable, "-c", f"{code}\nimport sys\nprint(' '.join(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    return {m.split(".")[0] for m in out.split()}
+
+
+def test_the_runtime_imports_neither_sklearn_nor_scipy(tmp_path):
+    X = np.random.default_rng(0).normal(size=(40, 3, 4))
+    path = tme.TensorRidge(rank=1).fit(X, X[:, 0, 0]).save(tmp_path / "m.tme")
+    code = (
+        "import numpy as np\nfrom tme import runtime\n"
+        f"p = runtime.load({str(path)!r})\n"
+        "p.predict(np.zeros((1, 12)))\n"
+        "runtime.Controller\n"
+    )
+    loaded = modules_after(code)
+    assert "tme" in loaded
+    assert not loaded & set(HEAVY), loaded & set(HEAVY)
+
+
+def test_import_tme_alone_imports_no_estimator():
+    loaded = modules_after("import tme")
+    assert not loaded & set(HEAVY)
+
+
+def test_runtime_load_is_the_core_predictor(tmp_path):
+    from tme import runtime
+
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(60, 2, 5))
+    model = tme.TensorRidge(rank=2).fit(X, X[:, 0, 1] - X[:, 1, 3])
+    path = model.save(tmp_path / "m.tme")
+    for p in (runtime.load(path), runtime.from_bytes(path.read_bytes())):
+        assert isinstance(p, tme.Predictor)
+        assert np.array_equal(p.predict(X), model.to_predictor().predict(X))
+    with pytest.raises(tme.ModelFormatError):
+        runtime.from_bytes(b"not a model file")
+
+
+@pytest.mark.parametrize("name", tme.__all__)
+def test_every_exported_name_resolves(name):
+    assert getattr(tme, name) is not None
+    assert name in dir(tme)
+
+
+def test_an_unknown_name_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'TensorLasso'"):
+        tme.TensorLasso  # noqa: B018
+
+
+def test_star_import_gives_the_estimators():
+    namespace: dict = {}
+    exec("from tme import *", namespace)
+    assert namespace["TensorMixtureOfExperts"] is tme.TensorMixtureOfExperts
