@@ -37,8 +37,9 @@ _START_GATE_MAXITER = 50
 _GATE_BLOCK_MAXITER = 10
 #: The stall rule of :func:`stopping_rule`: EM also stops when the last
 #: STALL_WINDOW iterations raised F by at most STALL_FACTOR * tol * |F| each on
-#: average. Chosen on a weakly identified tactile TME (benches/python/bench_fit.py,
-#: "stall"), which rose 6 to 9 tol per iteration for 70 iterations.
+#: average. Chosen on a weakly identified tactile TME
+#: (benches/python/bench_scaling.py, part f), which rose 6 to 9 tol per iteration
+#: for 70 iterations.
 STALL_WINDOW = 10
 STALL_FACTOR = 10.0
 #: Responsibility mass (in samples) below which an expert counts as collapsed.
