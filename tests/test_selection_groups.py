@@ -22,7 +22,7 @@ def two_regimes(n=120, seed=0):
 
 @pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize("fraction", [0.05, 0.2, 0.5])
-def test_split_holds_out_whole_groups_and_enough_of_them(seed, fraction):
+def test_split_holds_out_whole_groups_near_the_fraction(seed, fraction):
     rng = np.random.default_rng(seed)
     sizes = rng.integers(3, 30, size=7)
     groups = np.repeat(rng.permutation(7), sizes)
@@ -32,11 +32,10 @@ def test_split_holds_out_whole_groups_and_enough_of_them(seed, fraction):
     assert np.array_equal(np.sort(np.concatenate([fit, held])), np.arange(len(groups)))
     held_groups = set(groups[held].tolist())
     assert not held_groups & set(groups[fit].tolist())  # no group is cut
-    assert len(held) >= round(fraction * len(groups))
-    # and no more groups than needed: without the last one taken (so without
-    # some held-out group, at best the largest), too few are held out
-    largest = max(np.sum(groups == g) for g in held_groups)
-    assert len(held) - largest < max(round(fraction * len(groups)), 1)
+    # as near the fraction as whole groups allow: within one group's size of it
+    target = max(round(fraction * len(groups)), 2)
+    assert len(held) >= 2
+    assert abs(len(held) - target) < sizes.max()
 
 
 def test_split_without_groups_holds_out_the_fraction():

@@ -119,9 +119,10 @@ def workers(n_jobs: int | None = None, scheduler: str | None = None) -> Iterator
                 ) from err
             try:
                 stack.enter_context(Client(scheduler, timeout=10))
-            except (OSError, TimeoutError) as err:
+            except Exception as err:  # distributed raises many kinds of error
                 raise OSError(
-                    f"no Dask scheduler answered at {scheduler!r} within 10 s ({err})"
+                    f"no Dask scheduler answered at {scheduler!r} within 10 s "
+                    f"({type(err).__name__}: {err})"
                 ) from None
             stack.enter_context(parallel_config(backend="dask", n_jobs=n_jobs or -1))
         elif n_jobs is not None:

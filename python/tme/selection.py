@@ -362,10 +362,11 @@ def held_out_split(
 
     Without ``groups``, ``round(fraction * n)`` random samples are held out. With
     ``groups`` (a group index per sample, e.g. the repetition of a recording),
-    whole groups are held out, taken in random order until they hold at least
-    ``round(fraction * n)`` samples (at least one group): neighbouring samples of
-    a recording are nearly copies of each other, and a random split would score
-    a candidate on samples it was, in effect, fitted on.
+    whole groups are held out, as near that count (and at least 2 samples) as
+    whole groups allow: taken in random order, each one that does not overshoot,
+    then the smallest group left if that comes nearer (:func:`_whole_groups`).
+    Neighbouring samples of a recording are nearly copies of each other, and a
+    random split would score a candidate on samples it was, in effect, fitted on.
 
     Raises
     ------
@@ -391,9 +392,8 @@ def held_out_split(
                 f"{what} with groups needs at least 2 groups (one is held out); found 1"
             )
         sizes = np.bincount(groups, minlength=n_groups)
-        order = rs.permutation(n_groups)
-        taken = int(np.searchsorted(np.cumsum(sizes[order]), max(n_valid, 1))) + 1
-        held = np.isin(groups, order[:taken])
+        chosen = _whole_groups(sizes, rs.permutation(n_groups), max(n_valid, 2))
+        held = np.isin(groups, chosen)
         valid, train = np.flatnonzero(held), np.flatnonzero(~held)
     if len(valid) < 2 or len(train) < min_fitted:
         how = "" if groups is None else " (whole groups)"
@@ -403,6 +403,27 @@ def held_out_split(
             f"{len(valid)} held out{how} and {len(train)} fitted"
         )
     return np.sort(train), np.sort(valid)
+
+
+def _whole_groups(sizes: NDArray, order: NDArray, target: int) -> list[int]:
+    """Groups to hold out: in ``order``, each that keeps the held-out count within
+    ``target``, until it is reached; when it is not, the smallest group left is
+    added if that brings the count nearer to ``target``, or if fewer than 2 are held
+    out (so one large group is not held out where small ones do, nor a lone sample
+    where two are needed)."""
+    chosen, held = [], 0
+    for g in order:
+        if held + sizes[g] <= target:
+            chosen.append(int(g))
+            held += int(sizes[g])
+            if held == target:
+                return chosen
+    rest = [int(g) for g in order if int(g) not in chosen]
+    if rest:
+        g = min(rest, key=lambda r: sizes[r])
+        if held < 2 or held + sizes[g] - target < target - held:
+            chosen.append(g)
+    return chosen
 
 
 def _ranks_for(ranks: list[int], k: int) -> list[int]:

@@ -443,8 +443,18 @@ def check_groups(groups: Any, n: int) -> NDArray | None:
         )
     if np.issubdtype(values.dtype, np.floating) and not np.all(np.isfinite(values)):
         raise ValueError("groups must be finite; found NaN or Inf")
+    if values.dtype.kind == "O" and any(_is_missing(v) for v in values):
+        # e.g. a pandas column with a gap: NaN != NaN would split one label in two
+        raise ValueError("groups must be finite; found NaN, Inf or None")
     try:
         _, index = np.unique(values, return_inverse=True)
     except TypeError as err:
         raise ValueError(f"groups must be sortable labels; {err}") from None
     return index.reshape(n)
+
+
+def _is_missing(value: Any) -> bool:
+    """None, or a real number that is not finite (an element of object groups)."""
+    if value is None:
+        return True
+    return isinstance(value, numbers.Real) and not np.isfinite(float(value))

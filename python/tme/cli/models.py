@@ -153,8 +153,13 @@ def fit_command(args: argparse.Namespace) -> int:
                 f"--groups-key gives the held-out groups of --model tme; found "
                 f"--model {args.model}"
             )
+        if is_npy(head):
+            raise CliError(
+                f"--groups-key names an array of a .npz; {args.data} is a .npy file "
+                "(X only): save X, y and the groups in one .npz"
+            )
+        # any labels (numbers or text): the estimator checks them
         groups = read_input(args.data, args.groups_key, FIT_FORMATS)
-        check_values(groups, f"{args.data}: {args.groups_key}")
 
     from .. import TensorLogisticRegression, TensorMixtureOfExperts, TensorRidge
 
