@@ -18,9 +18,12 @@ off while timing. Contenders:
   weights into a preallocated buffer, softmax over the K gate logits and one
   (K,) @ (K, D_out) product for the mixing;
 - the same in NumPy as usually written (new arrays every call), for context;
-- ONNX Runtime (if ``onnx`` and ``onnxruntime`` import): the same graph
-  (MatMul + Add + Slice + Softmax + Reshape + MatMul), one intra-op thread,
-  ``session.run`` and with pre-bound inputs (IOBinding).
+- ONNX Runtime (if ``onnx`` and ``onnxruntime`` import): the library's export of the
+  same model file (``tme.export_onnx.model_to_onnx``, what ``est.to_onnx()`` and
+  ``tme export --onnx`` write; float64, opset 13: Sub for the centring, MatMul + Add
+  for the gate and for the experts, Softmax, Reshape + MatMul for the mixing), one
+  intra-op thread, ``session.run`` (fetching ``y`` only) and with pre-bound inputs
+  (IOBinding).
 
 A last line times ``predict_one`` on a 1-input trr model: the binding's own cost.
 Every contender's output is first checked against the Predictor's (1e-9 relative).
@@ -54,7 +57,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 import tme  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
-from tme.io import model_bytes  # noqa: E402
+from tme.io import model_bytes, read_model  # noqa: E402
 
 SHAPE = (8, 40)
 K = 6
@@ -171,44 +174,20 @@ def numpy_forward_allocating(
 
 
 def onnx_contenders(
-    W: NDArray[np.float64], b: NDArray[np.float64]
+    data: bytes,
 ) -> tuple[dict[str, Callable[[NDArray[np.float64]], Any]], str]:
-    """ONNX Runtime session.run and IOBinding on the same graph, or a skip message."""
+    """ONNX Runtime session.run and IOBinding on the library's export of the model
+    file (float64), or a skip message."""
     try:
-        import onnx  # type: ignore[import-untyped, import-not-found, unused-ignore]
         import onnxruntime as ort  # type: ignore[import-untyped, import-not-found, unused-ignore]
-        from onnx import TensorProto, helper, numpy_helper
+        from tme.export_onnx import model_to_onnx, require_onnx
+
+        onnx = require_onnx()
     except ImportError as exc:
         return {}, f"ONNX Runtime skipped: {exc}"
 
-    p, c = W.shape
-    consts = [
-        numpy_helper.from_array(W, "W"),
-        numpy_helper.from_array(b.reshape(1, c), "b"),
-        numpy_helper.from_array(np.array([0], dtype=np.int64), "zero"),
-        numpy_helper.from_array(np.array([K], dtype=np.int64), "k"),
-        numpy_helper.from_array(np.array([c], dtype=np.int64), "c"),
-        numpy_helper.from_array(np.array([1], dtype=np.int64), "axis1"),
-        numpy_helper.from_array(np.array([K, D_OUT], dtype=np.int64), "kd"),
-    ]
-    nodes = [
-        helper.make_node("MatMul", ["x", "W"], ["xw"]),
-        helper.make_node("Add", ["xw", "b"], ["z"]),
-        helper.make_node("Slice", ["z", "zero", "k", "axis1"], ["logits"]),
-        helper.make_node("Softmax", ["logits"], ["g"], axis=1),
-        helper.make_node("Slice", ["z", "k", "c", "axis1"], ["mu_flat"]),
-        helper.make_node("Reshape", ["mu_flat", "kd"], ["mu"]),
-        helper.make_node("MatMul", ["g", "mu"], ["y"]),
-    ]
-    graph = helper.make_graph(
-        nodes,
-        "tme_forward",
-        [helper.make_tensor_value_info("x", TensorProto.DOUBLE, [1, p])],
-        [helper.make_tensor_value_info("y", TensorProto.DOUBLE, [1, D_OUT])],
-        initializer=consts,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    onnx.checker.check_model(model)
+    model = model_to_onnx(read_model(data), dtype=np.float64)
+    p = model.graph.input[0].type.tensor_type.shape.dim[1].dim_value
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1
     options.inter_op_num_threads = 1
@@ -219,14 +198,14 @@ def onnx_contenders(
     )
 
     def run(x: NDArray[np.float64]) -> Any:
-        return session.run(None, {"x": x.reshape(1, p)})[0]
+        return session.run(["y"], {"X": x.reshape(1, p)})[0]
 
     binding = session.io_binding()
     y_out = ort.OrtValue.ortvalue_from_numpy(np.empty((1, D_OUT)))
     binding.bind_ortvalue_output("y", y_out)
 
     def bound(x: NDArray[np.float64]) -> Any:
-        binding.bind_cpu_input("x", x.reshape(1, p))
+        binding.bind_cpu_input("X", x.reshape(1, p))
         session.run_with_iobinding(binding)
         return y_out.numpy()
 
@@ -302,7 +281,7 @@ def main() -> int:
         "numpy forward": numpy_forward(W, b),
         "numpy forward, allocating": numpy_forward_allocating(W, b),
     }
-    onnx_fns, onnx_note = onnx_contenders(W, b)
+    onnx_fns, onnx_note = onnx_contenders(data)
     contenders.update(onnx_fns)
 
     # Same answers first: the contenders compute the same thing.

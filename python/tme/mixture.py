@@ -260,9 +260,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         groups : array_like of shape (n_samples,), optional
             Group of each training sample (e.g. the repetition of a recording):
             a held-out choice then holds out whole groups, as near
-            ``validation_fraction`` of the samples as whole groups allow. Give it for time series, whose
-            neighbouring samples are nearly copies of each other; unused when
-            nothing is chosen.
+            ``validation_fraction`` of the samples as whole groups allow. Give it
+            for time series, whose neighbouring samples are nearly copies of each
+            other; unused when nothing is chosen.
 
         Returns
         -------

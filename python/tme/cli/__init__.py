@@ -1,5 +1,6 @@
-"""The ``tme`` command line: model files (fit, predict, inspect, bench), the demo and
-the paper's experiments; a failure caused by the user is one line and exit status 2."""
+"""The ``tme`` command line: model files (fit, predict, inspect, bench, export), the
+demo and the paper's experiments; a failure caused by the user is one line and exit
+status 2."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from collections.abc import Sequence
 from .. import __version__
 from ..exceptions import TmeError
 from .experiments import add_experiment_commands
+from .export import add_export_command
 from .models import add_model_commands
 from .parsing import CliError, Parser, UsageError, one_line
 
@@ -35,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_experiment_commands(sub)
     add_model_commands(sub)
+    add_export_command(sub)
     return parser
 
 
