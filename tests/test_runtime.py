@@ -70,3 +70,46 @@ def test_star_import_gives_the_estimators():
     namespace: dict = {}
     exec("from tme import *", namespace)
     assert namespace["TensorMixtureOfExperts"] is tme.TensorMixtureOfExperts
+
+
+# ------------------------------------------------------------------ pickling
+
+
+def _predict_in_worker(predictor, X):
+    return predictor.predict(X)
+
+
+def test_a_predictor_pickles_through_its_model_bytes(tmp_path):
+    import pickle
+
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(80, 3, 4))
+    y = np.where(X[:, 0, 0] > 0, X[:, 1, 1], -X[:, 2, 3])
+    model = tme.TensorMixtureOfExperts(2, random_state=0).fit(
+        X, y, init_labels=(X[:, 0, 0] > 0).astype(int)
+    )
+    path = model.save(tmp_path / "m.tme")
+    for p in (tme.Predictor.load(path), model.to_predictor()):
+        q = pickle.loads(pickle.dumps(p))
+        assert q is not p
+        assert (q.kind, q.input_shape, q.n_outputs) == (
+            p.kind,
+            p.input_shape,
+            p.n_outputs,
+        )
+        assert np.array_equal(q.predict(X), p.predict(X))
+        # the pickle holds the file's bytes: it is validated again on the way back
+        assert path.read_bytes() in pickle.dumps(p)
+
+
+def test_a_predictor_goes_to_joblib_process_workers():
+    from joblib import Parallel, delayed
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(60, 2, 5))
+    p = tme.TensorRidge(rank=2).fit(X, X[:, 0, 1]).to_predictor()
+    parts = np.array_split(X, 3)
+    out = Parallel(n_jobs=2, backend="loky")(
+        delayed(_predict_in_worker)(p, part) for part in parts
+    )
+    assert np.array_equal(np.concatenate(out), p.predict(X))

@@ -67,6 +67,9 @@ enum RowOutput {
 #[pyclass(name = "Predictor", module = "tme._core", frozen)]
 pub struct Predictor {
     model: Arc<Model>,
+    /// The bytes of the model file, which `__reduce__` pickles (the core keeps the
+    /// folded weights only, not a writer).
+    source: Arc<[u8]>,
     /// Workspace of the per-sample calls. It is locked only around pure Rust work (no
     /// Python call, no GIL release while held), so waiting for it cannot deadlock with
     /// the interpreter; under the GIL it is never contended.
@@ -74,11 +77,12 @@ pub struct Predictor {
 }
 
 impl Predictor {
-    fn new(model: Model) -> Predictor {
+    fn new(model: Model, source: Arc<[u8]>) -> Predictor {
         let model = Arc::new(model);
         Predictor {
             workspace: Mutex::new(tme_core::Predictor::new(Arc::clone(&model))),
             model,
+            source,
         }
     }
 
@@ -187,8 +191,13 @@ impl Predictor {
     ///     'trr'
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Predictor> {
-        let model = release_gil_if_long(py, usize::MAX, || Model::load(&path));
-        Ok(Predictor::new(model.map_err(TmeError::from)?))
+        // As Model::load, keeping the bytes for pickling.
+        let loaded = release_gil_if_long(py, usize::MAX, || {
+            let bytes = tme_core::read_model_file(&path)?;
+            Model::from_bytes(&bytes).map(|m| (m, bytes))
+        });
+        let (model, bytes) = loaded.map_err(TmeError::from)?;
+        Ok(Predictor::new(model, bytes.into()))
     }
 
     /// Load a model file (format v1) from its bytes.
@@ -207,7 +216,26 @@ impl Predictor {
     fn from_bytes(py: Python<'_>, data: &Bound<'_, PyBytes>) -> PyResult<Predictor> {
         let bytes = data.as_bytes();
         let model = release_gil_if_long(py, bytes.len(), || Model::from_bytes(bytes));
-        Ok(Predictor::new(model.map_err(TmeError::from)?))
+        Ok(Predictor::new(model.map_err(TmeError::from)?, bytes.into()))
+    }
+
+    /// Pickle support: a Predictor pickles as the bytes of its model file and is
+    /// rebuilt by `Predictor.from_bytes` (validated again), so it can go to a joblib
+    /// or multiprocessing worker.
+    ///
+    /// Examples
+    /// --------
+    ///
+    ///     >>> import pickle, numpy as np, tme
+    ///     >>> X, y = np.random.default_rng(0).normal(size=(50, 6)), np.arange(50.0)
+    ///     >>> p = tme.TensorRidge().fit(X, y).to_predictor()
+    ///     >>> q = pickle.loads(pickle.dumps(p))
+    ///     >>> bool((q.predict(X) == p.predict(X)).all())
+    ///     True
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let rebuild = py.get_type::<Predictor>().getattr("from_bytes")?;
+        let args = PyTuple::new(py, [PyBytes::new(py, &self.source)])?;
+        PyTuple::new(py, [rebuild.into_any(), args.into_any()])
     }
 
     /// Predict a batch, or one sample.

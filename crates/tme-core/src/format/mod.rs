@@ -104,8 +104,9 @@ impl ModelFile {
 }
 
 /// Reads the bytes of a model file (see [`crate::files::read_regular`]), refusing a
-/// file over [`MAX_FILE_BYTES`](limits::MAX_FILE_BYTES) by its size.
-pub(crate) fn read_file(path: &std::path::Path) -> Result<Vec<u8>, Error> {
+/// file over [`MAX_FILE_BYTES`](limits::MAX_FILE_BYTES) by its size: what
+/// [`Model::load`](crate::Model::load) parses, for a caller that keeps the bytes too.
+pub fn read_file(path: &std::path::Path) -> Result<Vec<u8>, Error> {
     crate::files::read_regular(path, MAX_FILE_BYTES, |found| {
         Error::format(
             Kind::TooLarge,
