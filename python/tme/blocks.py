@@ -156,19 +156,21 @@ def softmax_block(
         out[k * f :] = grad.sum(axis=0)
         return loss + alpha * float(c.ravel() @ c.ravel()), out
 
-    theta, loss, converged = _minimize_block(
+    theta, loss, converged = minimize_lbfgs(
         fun, np.concatenate([coef.ravel(), bias]), maxiter, tol
     )
     return theta[: k * f].reshape(k, f), theta[k * f :].copy(), loss, converged
 
 
-def _minimize_block(
+def minimize_lbfgs(
     fun: Callable[[Array], tuple[float, Array]],
     theta0: Array,
     maxiter: int,
     tol: float,
 ) -> tuple[Array, float, bool]:
-    """L-BFGS from ``theta0``; the start when L-BFGS ends anywhere worse."""
+    """L-BFGS from ``theta0``; the start when L-BFGS ends anywhere worse (so a
+    block step never lowers its objective). Returns the point, its objective and
+    whether L-BFGS stopped before ``maxiter``."""
     f0 = fun(theta0)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", LinAlgWarning)
@@ -233,7 +235,7 @@ def softmax_block_samples(
         return loss + alpha * float(c @ c), out
 
     coef0 = np.swapaxes(factors[mode], 1, 2).reshape(k, -1)
-    theta, loss, converged = _minimize_block(
+    theta, loss, converged = minimize_lbfgs(
         fun, np.concatenate([coef0.ravel(), bias]), maxiter, tol
     )
     logits = samples @ dense(theta).T + theta[k * f :]

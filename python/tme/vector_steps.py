@@ -10,15 +10,12 @@ is a plain multinomial logistic regression on the (n, P) samples.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import LinAlgError, LinAlgWarning, cho_factor, cho_solve
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.blas import dsyrk
-from scipy.optimize import minimize
 
-from .blocks import softmax_loss
+from .blocks import minimize_lbfgs, softmax_loss
 
 Array = NDArray[np.float64]
 
@@ -147,17 +144,7 @@ def gate_weights(
         return loss + alpha * float(c.ravel() @ c.ravel()), out
 
     theta0 = np.concatenate([coef.ravel(), bias])
-    f0 = fun(theta0)[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", LinAlgWarning)
-        res = minimize(
-            fun,
-            theta0,
-            jac=True,
-            method="L-BFGS-B",
-            options={"maxiter": maxiter, "gtol": tol, "ftol": tol * 1e-3},
-        )
-    theta = res.x if np.isfinite(res.fun) and res.fun <= f0 else theta0
+    theta = minimize_lbfgs(fun, theta0, maxiter, tol)[0]
     return theta[: k * p].reshape(k, p).copy(), theta[k * p :].copy()
 
 
