@@ -46,10 +46,7 @@ def map_tasks(
     >>> map_tasks(pow, [(2, 3), (3, 2)], n_jobs=None)
     [8, 9]
     """
-    tasks = list(tasks)
-    if len(tasks) < 2:  # nothing to share out: no backend start-up
-        return [function(*t) for t in tasks]
-    return list(Parallel(n_jobs=n_jobs)(delayed(function)(*t) for t in tasks))
+    return list(iter_tasks(function, tasks, n_jobs))
 
 
 def iter_tasks(
@@ -64,7 +61,7 @@ def iter_tasks(
     [8, 9]
     """
     tasks = list(tasks)
-    if len(tasks) < 2:
+    if len(tasks) < 2:  # nothing to share out: no backend start-up
         for t in tasks:
             yield function(*t)
         return
@@ -99,6 +96,8 @@ def workers(n_jobs: int | None = None, scheduler: str | None = None) -> Iterator
     ImportError
         With ``scheduler`` when ``dask`` and ``distributed`` are not installed
         (``pip install 'tme[distributed]'``).
+    ValueError
+        When ``scheduler`` is not a host-and-port address (``tcp://HOST:PORT``).
     OSError
         When no scheduler answers at ``scheduler`` within 10 s.
 
@@ -117,6 +116,14 @@ def workers(n_jobs: int | None = None, scheduler: str | None = None) -> Iterator
                     "a Dask scheduler needs the packages dask and distributed: "
                     "pip install 'tme[distributed]'"
                 ) from err
+            from distributed.comm import get_address_host_port
+
+            try:  # an address Client cannot parse fails there with any error
+                get_address_host_port(scheduler)
+            except ValueError as err:
+                raise ValueError(
+                    f"{scheduler!r} is not a Dask scheduler address: {err}"
+                ) from None
             try:
                 stack.enter_context(Client(scheduler, timeout=10))
             except Exception as err:  # distributed raises many kinds of error

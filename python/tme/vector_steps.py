@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.blas import dsyrk
 
-from .blocks import minimize_lbfgs, softmax_loss
+from .blocks import softmax_block_samples
 
 Array = NDArray[np.float64]
 
@@ -117,7 +117,8 @@ def gate_weights(
     Minimises ``-sum_n sum_k h_nk log softmax(b + V x_n)_k + alpha ||V||_F^2`` by
     L-BFGS over the full (K, P) weights and the biases, warm-started from ``coef``
     and ``bias``; never returns a point worse than the start (docs/equations.md,
-    eq. (C1)). One GEMM for the logits and one for the gradient per evaluation.
+    eq. (C1)). It is :func:`tme.blocks.softmax_block_samples` on a one-mode
+    unfolding: one GEMM for the logits and one for the gradient per evaluation.
 
     Parameters
     ----------
@@ -132,20 +133,14 @@ def gate_weights(
     -------
     coef : (K, P), bias : (K,)
     """
+    # the order-1 case of the samples form of the softmax block: one mode, one
+    # rank-one slot holding the whole weights
     k, p = coef.shape
-    ones = np.ones(len(Xc))
-
-    def fun(theta: Array) -> tuple[float, Array]:
-        c = theta[: k * p].reshape(k, p)
-        loss, grad = softmax_loss(Xc @ c.T + theta[k * p :], resp, ones)
-        out = np.empty_like(theta)
-        out[: k * p] = (grad.T @ Xc + (2.0 * alpha) * c).ravel()
-        out[k * p :] = grad.sum(axis=0)
-        return loss + alpha * float(c.ravel() @ c.ravel()), out
-
-    theta0 = np.concatenate([coef.ravel(), bias])
-    theta = minimize_lbfgs(fun, theta0, maxiter, tol)[0]
-    return theta[: k * p].reshape(k, p).copy(), theta[k * p :].copy()
+    new, new_bias, *_ = softmax_block_samples(
+        Xc[:, :, None], [coef[:, None, :]], 0, bias, resp, np.ones(len(Xc)),
+        alpha, maxiter, tol,
+    )  # fmt: skip
+    return new.reshape(k, p), new_bias
 
 
 def spread_over_rank(weights: Array, rank: int) -> Array:
