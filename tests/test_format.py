@@ -17,12 +17,11 @@ from functools import cache
 
 import numpy as np
 import pytest
-import safetensors.numpy
 import tme
 from _tolerance import fold_bounds, forward_bounds
 from safetensors.numpy import save as st_save
 from sklearn.base import clone
-from tme.io import read_model
+from tme.io import model_bytes, read_model
 from tme.reference import reference_forward, reference_predict
 
 SHAPES = {1: (6,), 2: (3, 4), 3: (2, 3, 2)}
@@ -200,9 +199,12 @@ def valid_tme_bytes() -> bytes:
 
 
 def parts(data: bytes | None = None) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Editable copies of a valid file's tensors and metadata."""
+    """Editable copies of a valid file's tensors and metadata, without its digest
+    (which an edit would break): the files built from them test the checks behind
+    the digest (tests/test_digest.py tests the digest)."""
     m = read_model(valid_tme_bytes() if data is None else data)
-    return {k: np.array(v, copy=True) for k, v in m.tensors.items()}, dict(m.metadata)
+    meta = {k: v for k, v in m.metadata.items() if k != "digest"}
+    return {k: np.array(v, copy=True) for k, v in m.tensors.items()}, meta
 
 
 def rebuild(tensors: dict[str, np.ndarray], meta: dict[str, str]) -> bytes:
@@ -1166,10 +1168,12 @@ def test_loaded_classifier_keeps_label_values(tmp_path, classes):
 
 
 def _rewrite_metadata(data: bytes, **changes: str) -> bytes:
+    """The file with its metadata changed, written (and its digest recorded) by
+    the writer: the check behind the digest is reached."""
     model = tme.read_model(data)
     meta = dict(model.metadata)
     meta.update(changes)
-    return safetensors.numpy.save(model.tensors, metadata=meta)
+    return model_bytes(model.tensors, meta)
 
 
 @pytest.mark.parametrize(
@@ -1244,7 +1248,7 @@ def test_reader_uses_the_symmetric_part_of_a_covariance():
     cov[0, 1] += 1e-9 * np.abs(cov).max()  # within the symmetry tolerance
     tensors = dict(model.tensors)
     tensors["expert.0.covariance"] = cov
-    read = tme.read_model(safetensors.numpy.save(tensors, metadata=model.metadata))
+    read = tme.read_model(model_bytes(tensors, model.metadata))
     stored = read.tensors["expert.0.covariance"]
     np.testing.assert_array_equal(stored, stored.T)
     np.testing.assert_allclose(stored, 0.5 * (cov + cov.T), rtol=0, atol=0)

@@ -16,6 +16,7 @@ __all__ = [
     "Predictor",
     "__version__",
     "check_model_size",
+    "content_digest",
     "limits",
     "read_model_bytes",
     "read_model_path",
@@ -40,6 +41,9 @@ def read_model_bytes(data: bytes) -> _ModelFileDict:
 
 def read_model_path(path: str | os.PathLike[str]) -> _ModelFileDict:
     """Read and validate a model file (format v1) from disk, without folding."""
+
+def content_digest(data: bytes) -> str:
+    """The integrity digest of a file's content, as the writer records it."""
 
 def limits() -> dict[str, int | float]:
     """The caps of format v1 (`tme_core::limits`), by lower-case name."""

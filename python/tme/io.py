@@ -100,14 +100,22 @@ class ModelFile:
 
 
 def model_bytes(tensors: dict[str, NDArray], metadata: dict[str, str]) -> bytes:
-    """Serialise tensors and metadata to the bytes of a model file."""
+    """Serialise tensors and metadata to the bytes of a model file.
+
+    The file records the digest of its content as metadata ``digest``
+    (docs/format.md, "Digest"), computed by the one reader's code; a ``digest``
+    in ``metadata`` is replaced.
+    """
+    from ._core import content_digest
+
     arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in tensors.items()}
     raw = _st_save(arrays, metadata=metadata)
     # The library writes the header's keys in hash order; rewrite it sorted so the
     # same model always gives the same bytes. Offsets refer to the data section,
-    # which is unchanged.
+    # which is unchanged, and the digest covers the content, not the header's text.
     (n,) = struct.unpack("<Q", raw[:8])
     header = json.loads(raw[8 : 8 + n])
+    header.setdefault("__metadata__", {})["digest"] = content_digest(raw)
     text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
     text += b" " * (-len(text) % 8)
     return struct.pack("<Q", len(text)) + text + raw[8 + n :]

@@ -10,6 +10,7 @@ tests/test_one_reader.py checks that the committed files are what this writes.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 import sys
@@ -39,6 +40,32 @@ def pack(tensors: dict, metadata: dict | None, dtypes: dict | None = None) -> by
     text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
     text += b" " * (-len(text) % 8)
     return struct.pack("<Q", len(text)) + text + data
+
+
+def spec_digest(tensors: dict, metadata: dict, dtypes: dict | None = None) -> str:
+    """The digest of docs/format.md ("Digest"), computed from its words: SHA-256 of
+    "tme-digest-1", the tensors sorted by name, then the metadata but ``digest``
+    sorted by key, every string and byte run framed by its u64 length."""
+
+    def u64(n: int) -> bytes:
+        return struct.pack("<Q", n)
+
+    def framed(b: bytes) -> bytes:
+        return u64(len(b)) + b
+
+    msg = b"tme-digest-1" + u64(len(tensors))
+    for name in sorted(tensors, key=lambda k: k.encode()):
+        arr = np.ascontiguousarray(tensors[name])
+        dtype = (dtypes or {}).get(name, "F64")
+        raw = arr.astype("<f4" if dtype == "F32" else "<f8").tobytes()
+        msg += framed(name.encode()) + framed(dtype.encode()) + u64(arr.ndim)
+        msg += b"".join(u64(d) for d in arr.shape) + framed(raw)
+    entries = sorted(
+        (k.encode(), v.encode()) for k, v in metadata.items() if k != "digest"
+    )
+    msg += u64(len(entries))
+    msg += b"".join(framed(k) + framed(v) for k, v in entries)
+    return "sha256:" + hashlib.sha256(msg).hexdigest()
 
 
 def meta(kind: str, shape: list[int], k: int, d_out: int, **extra: str) -> dict:
@@ -306,6 +333,27 @@ def cases() -> list[tuple[str, bytes, str, str | None]]:
     for d in range(6):
         t[f"expert.0.factor.{d}"] = np.full((1, 64, 16), 0.01)
     add("load-work-over-cap", pack(t, meta("trr", [16] * 6, 1, 1)), "too_large", None)
+
+    # The integrity digest (the one of this file's spec_digest); its own random
+    # numbers, so the cases above and below keep their bytes.
+    drng = np.random.default_rng(7)
+    t, m = tme_model(drng)
+    sealed = pack(t, {**m, "digest": spec_digest(t, m)})
+    zeroed = sealed[:-64] + bytes(64)
+    add("digest-mismatch-zeroed-tail", zeroed, "digest_mismatch", "digest")
+    flipped = bytearray(sealed)
+    flipped[len(sealed) - 100] ^= 0x10  # inside the data section (of 480 bytes)
+    add("digest-mismatch-one-bit", bytes(flipped), "digest_mismatch", "digest")
+    t, m = trr_model(drng)
+    recorded = spec_digest(t, m)
+    changed = {**m, "target_ndim": "2", "digest": recorded}  # valid, but not sealed
+    add("digest-mismatch-metadata", pack(t, changed), "digest_mismatch", "digest")
+    for value, name in [
+        ("sha256:" + "A" * 64, "digest-uppercase"),
+        ("sha1:" + "a" * 40, "digest-other-hash"),
+        (recorded[:-1], "digest-short"),
+    ]:
+        add(name, pack(t, {**m, "digest": value}), "invalid_metadata", "digest")
 
     # Informational metadata: validated by the one reader too.
     for key, value, name in [

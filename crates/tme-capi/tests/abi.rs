@@ -285,8 +285,19 @@ fn every_malformed_file_is_a_format_error() {
         let (code, message) = Ctl::new(&bytes, CONFIG).err().expect(&file);
         assert_eq!(code, TME_E_FORMAT, "{file}: {message}");
     }
-    // Zero bytes (a valid pointer, length 0), and a prefix of a good file.
+    // A sealed file with its last 64 bytes zeroed: the digest names the change.
     let good = control_model().to_bytes();
+    let mut zeroed = tme_core::seal(&good).unwrap();
+    let n = zeroed.len();
+    zeroed[n - 64..].fill(0);
+    for (code, message) in [
+        Pred::from_bytes(&zeroed).err().unwrap(),
+        Ctl::new(&zeroed, CONFIG).err().unwrap(),
+    ] {
+        assert_eq!(code, TME_E_FORMAT, "{message}");
+        assert!(message.contains("do not match the digest"), "{message}");
+    }
+    // Zero bytes (a valid pointer, length 0), and a prefix of a good file.
     assert_eq!(Pred::from_bytes(&[]).err().unwrap().0, TME_E_FORMAT);
     assert_eq!(
         Pred::from_bytes(&good[..good.len() - 8]).err().unwrap().0,

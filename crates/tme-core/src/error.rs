@@ -267,6 +267,8 @@ pub enum FormatErrorKind {
     TooLarge,
     /// A covariance is not symmetric or not positive definite.
     Covariance,
+    /// The tensors and metadata do not match the digest the file records.
+    DigestMismatch,
 }
 
 impl FormatErrorKind {
@@ -294,6 +296,7 @@ impl FormatErrorKind {
             FormatErrorKind::NonFinite => "non_finite",
             FormatErrorKind::TooLarge => "too_large",
             FormatErrorKind::Covariance => "covariance",
+            FormatErrorKind::DigestMismatch => "digest_mismatch",
         }
     }
 }

@@ -94,7 +94,7 @@ mod parts;
 mod predict;
 
 pub use error::{Error, FormatError, FormatErrorKind, Length};
-pub use format::{check_model_size, read_file as read_model_file, ModelFile};
+pub use format::{check_model_size, content_digest, read_file as read_model_file, seal, ModelFile};
 pub use kernel::Kernel;
 pub use model::Model;
 pub use parts::{CpFactors, Expert, Gate, ModelKind};

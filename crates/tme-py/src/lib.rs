@@ -45,6 +45,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model_file::read_model_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(model_file::read_model_path, m)?)?;
     m.add_function(wrap_pyfunction!(model_file::limits, m)?)?;
+    m.add_function(wrap_pyfunction!(model_file::content_digest, m)?)?;
     m.add_function(wrap_pyfunction!(model_file::check_model_size, m)?)?;
     m.add_class::<predictor::Predictor>()?;
     m.add_class::<control::ControlConfig>()?;

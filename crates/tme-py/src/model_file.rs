@@ -1,7 +1,8 @@
 //! The one reader of model files, for Python: `tme._core.read_model_bytes` and
 //! `read_model_path` hand the validated content (metadata, and the tensors as NumPy
-//! arrays in the file's shapes) to `tme.io`, which builds estimators from it; and the
-//! format's caps, so that a writer can refuse what this reader would.
+//! arrays in the file's shapes) to `tme.io`, which builds estimators from it; the
+//! format's caps, so that a writer can refuse what this reader would; and the digest
+//! the writer records.
 
 use std::path::PathBuf;
 
@@ -94,6 +95,20 @@ pub(crate) fn read_model_bytes<'py>(
 pub(crate) fn read_model_path(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyDict>> {
     let file = release_gil_if_long(py, usize::MAX, || ModelFile::load(&path));
     to_dict(py, &file.map_err(TmeError::from)?)
+}
+
+/// The integrity digest of a file's content, as the writer records it.
+///
+/// `"sha256:"` and 64 hexadecimal digits (`tme_core::content_digest`), what the
+/// writer records as metadata `digest` (docs/format.md, "Digest").
+///
+/// Only the byte layout is checked; raises `tme.ModelFormatError` when the bytes are
+/// not a safetensors file.
+#[pyfunction]
+pub(crate) fn content_digest(py: Python<'_>, data: &Bound<'_, PyBytes>) -> PyResult<String> {
+    let bytes = data.as_bytes();
+    let digest = release_gil_if_long(py, bytes.len(), || tme_core::content_digest(bytes));
+    Ok(digest.map_err(TmeError::from)?)
 }
 
 /// The caps of format v1 (`tme_core::limits`), by lower-case name.

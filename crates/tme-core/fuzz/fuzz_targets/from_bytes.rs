@@ -1,4 +1,6 @@
-//! Fuzz target: any bytes given to `Model::from_bytes`.
+//! Fuzz target: any bytes given to `Model::from_bytes`, as they are and, when they
+//! parse as safetensors, sealed (`tme_core::seal`: the integrity digest recomputed and
+//! recorded), so that the checks behind the digest are reached.
 //!
 //! Loading must return `Ok` or `Err`, never panic. When a file loads, the model it gives
 //! is exercised: the per-sample `Predictor` (predict, predict_f32, gate and, where the
@@ -146,5 +148,12 @@ fn exercise(model: Arc<Model>) {
 fuzz_target!(|data: &[u8]| {
     if let Ok(model) = Model::from_bytes(data) {
         exercise(Arc::new(model));
+    }
+    // The same input with its digest fixed up: a mutated file almost never matches the
+    // digest it records, and this lets every validator behind the digest see it.
+    if let Ok(sealed) = tme_core::seal(data) {
+        if let Ok(model) = Model::from_bytes(&sealed) {
+            exercise(Arc::new(model));
+        }
     }
 });

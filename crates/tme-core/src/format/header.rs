@@ -72,9 +72,8 @@ fn read_count(m: &HashMap<String, String>, key: &str, cap: usize) -> Result<usiz
     }
 }
 
-/// Reads the six required keys (`format`, `format_version`, `model`, `input_shape`,
-/// `n_experts`, `n_outputs`) and checks them against each other and the caps.
-pub(super) fn read_declared_model(m: &HashMap<String, String>) -> Result<DeclaredModel, Error> {
+/// Checks `format` and `format_version`: what the rest of the file is read as.
+pub(super) fn check_format(m: &HashMap<String, String>) -> Result<(), Error> {
     required_choice(m, "format", &[("tme", ())], Kind::UnknownFormat, "\"tme\"")?;
     required_choice(
         m,
@@ -82,7 +81,13 @@ pub(super) fn read_declared_model(m: &HashMap<String, String>) -> Result<Declare
         &[("1", ())],
         Kind::UnsupportedVersion,
         "\"1\" (the only version this reader knows)",
-    )?;
+    )
+}
+
+/// Reads the six required keys (`format`, `format_version`, `model`, `input_shape`,
+/// `n_experts`, `n_outputs`) and checks them against each other and the caps.
+pub(super) fn read_declared_model(m: &HashMap<String, String>) -> Result<DeclaredModel, Error> {
+    check_format(m)?;
     let kind = required_choice(
         m,
         "model",

@@ -5,14 +5,16 @@
 //!
 //! 1. `envelope`: the length prefix and header size, then the safetensors crate's
 //!    layout errors, reworded;
-//! 2. `header`: the required metadata (the declared model);
+//! 2. `header` and `digest`: the format and its version, then the integrity digest
+//!    (when the file records one), then the rest of the required metadata (the
+//!    declared model);
 //! 3. `names`: every tensor named and sorted into its slot, dtypes and total size;
 //! 4. `build` (with `values` and `size`): shapes, ranks, load work, values, covariances;
 //! 5. `informational`: the metadata a writer records about the fit.
 //!
 //! `messages` words the errors the steps share.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use safetensors::SafeTensors;
 
@@ -21,6 +23,7 @@ use crate::limits::MAX_FILE_BYTES;
 use crate::parts::{Expert, Gate, ModelKind};
 
 mod build;
+mod digest;
 mod envelope;
 mod header;
 mod informational;
@@ -116,14 +119,73 @@ pub fn read_file(path: &std::path::Path) -> Result<Vec<u8>, Error> {
     })
 }
 
-/// Parses and validates a whole model file.
-pub(crate) fn parse(bytes: &[u8]) -> Result<ModelFile, Error> {
+/// The safetensors view of a file and its metadata, the envelope and layout checked.
+fn open(bytes: &[u8]) -> Result<(SafeTensors<'_>, HashMap<String, String>), Error> {
     envelope::check_envelope(bytes)?;
     let st = SafeTensors::deserialize(bytes).map_err(|e| envelope::layout_error(e, bytes))?;
     let metadata = match SafeTensors::read_metadata(bytes) {
         Ok((_, m)) => m.metadata().clone().unwrap_or_default(),
         Err(e) => return Err(envelope::layout_error(e, bytes)),
     };
+    Ok((st, metadata))
+}
+
+/// The integrity digest of a file's content, `"sha256:"` and 64 hexadecimal digits:
+/// what a writer records as metadata `digest` (docs/format.md, "Digest"). Whatever
+/// the file records under `digest` is left out of what is hashed.
+///
+/// Only the byte layout is checked (the envelope and the safetensors layout), so a
+/// writer can compute the digest of a file before recording it.
+pub fn content_digest(bytes: &[u8]) -> Result<String, Error> {
+    let (st, metadata) = open(bytes)?;
+    Ok(digest::compute(&st, &metadata))
+}
+
+/// The same file with its digest recorded (metadata `digest`), the header rewritten
+/// with sorted keys and the tensor data unchanged: for writers of model files, and
+/// for tests and fuzzing that change a file on purpose and want the reader to go on
+/// past the digest.
+pub fn seal(bytes: &[u8]) -> Result<Vec<u8>, Error> {
+    let digest = content_digest(bytes)?;
+    let n = header_len(bytes);
+    let mut header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| {
+            Error::format(
+                Kind::InvalidHeader,
+                None,
+                format!("header: expected a JSON object, found {e}"),
+            )
+        })?;
+    let meta = header
+        .entry("__metadata__")
+        .or_insert_with(|| serde_json::Value::Object(Default::default()));
+    if let serde_json::Value::Object(m) = meta {
+        m.insert(digest::DIGEST_KEY.to_string(), digest.into());
+    }
+    let mut text = serde_json::to_vec(&header)
+        .map_err(|e| Error::format(Kind::InvalidHeader, None, format!("header: {e}")))?;
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
+}
+
+/// The declared header length of a file that [`open`] accepted.
+fn header_len(bytes: &[u8]) -> usize {
+    let mut prefix = [0u8; 8];
+    prefix.copy_from_slice(&bytes[..8]);
+    // check_envelope bounded it by the file's length
+    u64::from_le_bytes(prefix) as usize
+}
+
+/// Parses and validates a whole model file.
+pub(crate) fn parse(bytes: &[u8]) -> Result<ModelFile, Error> {
+    let (st, metadata) = open(bytes)?;
+    // The version first: another version may define its digest otherwise.
+    header::check_format(&metadata)?;
+    digest::check(&st, &metadata)?;
     let model = header::read_declared_model(&metadata)?;
     let tensors = names::classify_tensors(&st, &model)?;
     let values = build::build(&model, tensors)?;
