@@ -1,5 +1,5 @@
 """The model-file subcommands of ``tme``: fit a model on .npy/.npz data, predict with
-it through the Rust core, inspect its kind and shapes, and time it."""
+it through the Rust core, show what a file stores (``model_card``), and time it."""
 
 from __future__ import annotations
 
@@ -27,6 +27,7 @@ from .inputs import (
     read_input,
     read_model_bytes,
 )
+from .model_card import format_card, model_card
 from .parsing import (
     SEED_HELP,
     CliError,
@@ -242,44 +243,14 @@ def predict_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def parameter_count(m: io.ModelFile) -> int:
-    """Stored parameters: every factor entry, bias and covariance entry."""
-    return int(sum(t.size for name, t in m.tensors.items() if name != "input.mean"))
-
-
 def inspect_command(args: argparse.Namespace) -> int:
     data = read_model_bytes(args.model)
     try:
         m = io.read_model(data)
     except ModelFormatError as exc:
         raise invalid_model(args.model, exc) from None
-    ranks: dict[str, Any] = {}
-    if m.kind in ("tme", "tlr"):
-        ranks["gate"] = int(m.tensors["gate.factor.0"].shape[1])
-    if m.kind in ("tme", "trr"):
-        ranks["experts"] = [
-            int(m.tensors[f"expert.{k}.factor.0"].shape[1]) for k in range(m.n_experts)
-        ]
-    p = int(np.prod(m.input_shape))
-    columns = (m.n_experts if m.kind != "trr" else 0) + m.n_experts * m.n_outputs
-    info = {
-        "file": str(args.model),
-        "kind": m.kind,
-        "format_version": m.metadata.get("format_version"),
-        "producer": m.metadata.get("producer", "unknown"),
-        "input_shape": list(m.input_shape),
-        "n_experts" if m.kind != "tlr" else "n_classes": m.n_experts,
-        "n_outputs": m.n_outputs,
-        "ranks": ranks,
-        "parameters": parameter_count(m),
-        "dense_weights": [p, columns],
-        "centred": "input.mean" in m.tensors,
-    }
-    if args.json:
-        print(json.dumps(info))
-    else:
-        for key, value in info.items():
-            print(f"{key:>15}: {value}")
+    card = model_card(m, str(args.model), len(data))
+    print(json.dumps(card) if args.json else format_card(card))
     return 0
 
 
@@ -463,7 +434,11 @@ def add_model_commands(sub: Any) -> None:
     )
 
     inspect_parser = _model_subcommand(
-        sub, "inspect", "print a model file's kind and shapes", inspect_command
+        sub,
+        "inspect",
+        "print what a model file stores: kind, shapes, ranks, the fit's "
+        "parameters, iterations and convergence, classes, digest",
+        inspect_command,
     )
     inspect_parser.add_argument(
         "--json",
