@@ -113,3 +113,88 @@ def test_a_predictor_goes_to_joblib_process_workers():
         delayed(_predict_in_worker)(p, part) for part in parts
     )
     assert np.array_equal(np.concatenate(out), p.predict(X))
+
+
+def _config() -> dict:
+    def ch(k: int) -> dict:
+        return {"output": k, "threshold": 0.1, "gain": 0.8}
+
+    return {
+        "rate_hz": 100.0,
+        "filter": {"cutoff_hz": 5.0},
+        "arm": {"forward": ch(0), "backward": ch(1), "max_velocity": 0.3},
+        "hand": {"close": ch(2), "open": ch(3), "max_rate": 1.0},
+        "holding": {"enabled": True},
+    }
+
+
+def _commands(controller, frames) -> list:
+    return [controller.step(f) for f in frames]
+
+
+def _controller_model(tmp_path):
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(120, 2, 3))
+    Y = np.stack([X[:, 0, 0], -X[:, 0, 0], X[:, 1, 2], -X[:, 1, 2]], axis=1)
+    return X, tme.TensorRidge(rank=1).fit(X, Y).save(tmp_path / "c.tme")
+
+
+@pytest.mark.parametrize("source", ["path", "bytes", "predictor"])
+def test_a_controller_pickles_as_model_bytes_and_configuration(tmp_path, source):
+    import pickle
+
+    from tme.control import ControlConfig, Controller
+
+    X, path = _controller_model(tmp_path)
+    model = {
+        "path": path,
+        "bytes": path.read_bytes(),
+        "predictor": tme.Predictor.load(path),
+    }[source]
+    c = Controller(model, _config())
+    before = _commands(c, X[:30])
+    blob = pickle.dumps(c)
+    assert path.read_bytes() in blob
+    d = pickle.loads(blob)
+    assert type(d) is Controller
+    assert d.config == c.config and isinstance(d.config, ControlConfig)
+    # the copy keeps the model and the configuration, not the loop's state: it
+    # starts as a controller does after reset()
+    assert d.stats == {"steps": 0, "invalid_inputs": 0, "failed_predictions": 0}
+    assert np.array_equal(d.activations, np.zeros(4))
+    c.reset()
+    assert _commands(d, X[:30]) == _commands(c, X[:30])
+    fresh = Controller(path, _config())
+    assert _commands(fresh, X[:30]) == before
+
+
+def test_a_control_config_pickles():
+    import pickle
+
+    from tme.control import ControlConfig
+
+    cfg = ControlConfig.from_dict(_config())
+    assert pickle.loads(pickle.dumps(cfg)) == cfg
+    assert pickle.loads(pickle.dumps(cfg._inner)) == cfg._inner
+
+
+def _command_fields(controller, frames) -> list[tuple]:
+    """The commands as plain tuples (a Command does not pickle back)."""
+    return [
+        (c.arm_velocity, c.hand_rate, c.hand_posture, c.hold, c.valid)
+        for c in _commands(controller, frames)
+    ]
+
+
+def test_a_controller_goes_to_joblib_process_workers(tmp_path):
+    from joblib import Parallel, delayed
+    from tme.control import Controller
+
+    X, path = _controller_model(tmp_path)
+    c = Controller(path, _config())
+    runs = Parallel(n_jobs=2, backend="loky")(
+        delayed(_command_fields)(c, X[i : i + 20]) for i in (0, 20)
+    )
+    for i, run in zip((0, 20), runs, strict=True):
+        assert run == _command_fields(Controller(path, _config()), X[i : i + 20])
+        assert all(valid for *_, valid in run)

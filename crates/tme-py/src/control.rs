@@ -91,6 +91,13 @@ impl ControlConfig {
         }
     }
 
+    /// Pickle support: rebuilt by `from_json` from `to_json()` (validated again).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let rebuild = py.get_type::<ControlConfig>().getattr("from_json")?;
+        let args = PyTuple::new(py, [self.inner.to_json()])?;
+        PyTuple::new(py, [rebuild.into_any(), args.into_any()])
+    }
+
     /// The configuration as a JSON document, every key written.
     fn to_json(&self) -> String {
         self.inner.to_json()
@@ -329,26 +336,35 @@ impl CommandMapper {
 #[pyclass(name = "Controller", module = "tme._core", frozen, subclass)]
 pub struct Controller {
     model: Arc<Model>,
+    /// The bytes of the model file, which `__reduce__` pickles.
+    source: Arc<[u8]>,
     inner: Mutex<core::Controller>,
 }
 
+/// A model and the bytes of its file.
+type Loaded = (Arc<Model>, Arc<[u8]>);
+
 /// The `model` argument: a tme.Predictor, the bytes of a model file, or a path.
-fn model_argument(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<Arc<Model>> {
+fn model_argument(py: Python<'_>, obj: &Bound<'_, PyAny>) -> PyResult<Loaded> {
     if let Ok(p) = obj.cast::<Predictor>() {
-        return Ok(Arc::clone(p.get().model()));
+        let p = p.get();
+        return Ok((Arc::clone(p.model()), Arc::clone(p.source())));
     }
     if let Ok(b) = obj.cast::<PyBytes>() {
         // As Predictor.from_bytes: the GIL released for a large model.
         let bytes = b.as_bytes();
         let model = release_gil_if_long(py, bytes.len(), || Model::from_bytes(bytes));
-        return Ok(Arc::new(model.map_err(TmeError::from)?));
+        return Ok((Arc::new(model.map_err(TmeError::from)?), bytes.into()));
     }
     if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
         let path: PathBuf = obj.extract()?;
         // As Predictor.load: the GIL released while the file is read and parsed.
-        let model = release_gil_if_long(py, usize::MAX, || Model::load(&path));
-        return match model {
-            Ok(m) => Ok(Arc::new(m)),
+        let loaded = release_gil_if_long(py, usize::MAX, || {
+            let bytes = tme_core::read_model_file(&path)?;
+            Model::from_bytes(&bytes).map(|m| (m, bytes))
+        });
+        return match loaded {
+            Ok((m, bytes)) => Ok((Arc::new(m), bytes.into())),
             Err(Error::Io { path, source }) => {
                 Err(io_error(py, path.as_os_str(), &source, FileKind::Model))
             }
@@ -370,10 +386,50 @@ impl Controller {
         model: &Bound<'_, PyAny>,
         config: &Bound<'_, PyAny>,
     ) -> PyResult<Controller> {
-        let model = model_argument(py, model)?;
+        let (model, source) = model_argument(py, model)?;
         let config = ControlConfig::from_argument(config)?;
         let inner = guarded(core::Controller::new(Arc::clone(&model), config))?;
-        Ok(Controller { model, inner })
+        Ok(Controller {
+            model,
+            source,
+            inner,
+        })
+    }
+
+    /// Pickle support: a Controller pickles as the bytes of its model file and its
+    /// configuration, and is rebuilt by its class (the model validated again).
+    ///
+    /// What it keeps: the model and the configuration. What it does not: the filter
+    /// state, the activations, the hold state and hand posture, and `stats`; the copy
+    /// starts as after `reset()`, since a control loop in another process starts anew.
+    ///
+    /// Examples
+    /// --------
+    ///
+    ///     >>> import pickle, numpy as np, tme
+    ///     >>> from tme.control import Controller
+    ///     >>> rng = np.random.default_rng(0)
+    ///     >>> X, Y = rng.normal(size=(100, 2, 3)), rng.normal(size=(100, 4))
+    ///     >>> ch = lambda k: {"output": k, "threshold": 0.2, "gain": 0.5}
+    ///     >>> cfg = {"rate_hz": 100.0, "filter": {"cutoff_hz": 2.0},
+    ///     ...        "arm": {"forward": ch(0), "backward": ch(1), "max_velocity": 0.25},
+    ///     ...        "hand": {"close": ch(2), "open": ch(3), "max_rate": 1.0}}
+    ///     >>> c = Controller(tme.TensorRidge().fit(X, Y).to_bytes(), cfg)
+    ///     >>> d = pickle.loads(pickle.dumps(c))
+    ///     >>> type(d).__name__, d.config == c.config, d.step(X[0]) == c.step(X[0])
+    ///     ('Controller', True, True)
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.get();
+        let config = ControlConfig::from_core(*lock(&this.inner).config());
+        let args = PyTuple::new(
+            py,
+            [
+                PyBytes::new(py, &this.source).into_any(),
+                Bound::new(py, config)?.into_any(),
+            ],
+        )?;
+        PyTuple::new(py, [slf.get_type().into_any(), args.into_any()])
     }
 
     /// One control step: filter, predict, map.

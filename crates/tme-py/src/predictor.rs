@@ -91,6 +91,11 @@ impl Predictor {
         &self.model
     }
 
+    /// The bytes of the model file, for the control classes built from a Predictor.
+    pub(crate) fn source(&self) -> &Arc<[u8]> {
+        &self.source
+    }
+
     /// Runs `f` on the per-sample workspace. A poisoned lock is recovered: the workspace
     /// holds no state between calls (and the core does not panic).
     fn with_workspace<T>(&self, f: impl FnOnce(&mut tme_core::Predictor) -> T) -> T {
