@@ -1,4 +1,4 @@
-"""The experiment subcommands of ``tme`` (``demo``, ``reproduce shapes|tmg``,
+"""The experiment subcommands of ``tme`` (``demo``, ``reproduce shapes|tmg|hdemg``,
 ``teleop``), in one table: each declares its options once and builds its settings."""
 
 from __future__ import annotations
@@ -136,6 +136,15 @@ def _run_teleop(args: argparse.Namespace) -> None:
     teleop.reproduce(settings, args.out, args.quiet)
 
 
+def _run_hdemg(args: argparse.Namespace) -> None:
+    from ..experiments import hdemg
+
+    settings = hdemg.HdemgSettings(
+        seed=args.seed, cache_dir=args.cache, recording=args.recording
+    )
+    hdemg.reproduce(settings, args.out)
+
+
 def _simulator_parameters(text: str) -> Any:
     """``--parameters``: a JSON object of TMGParameters fields."""
     from ..experiments.tmg import parameters_from_json
@@ -231,6 +240,30 @@ EXPERIMENTS = (
         _run_tmg,
     ),
     Experiment(
+        ("reproduce", "hdemg"),
+        "the five regressors on a recorded HD-EMG contraction (openhdemg's test "
+        "file, fetched from PyPI with pip; one subject: a smoke test; the fits "
+        "take about 30 s on a 2-core machine)",
+        (
+            _option(
+                "--cache",
+                metavar="DIR",
+                help="folder for the downloaded recording (default: "
+                "$TME_DATA/openhdemg-0.1.2 or ~/.cache/tme/openhdemg-0.1.2)",
+            ),
+            _option(
+                "--recording",
+                metavar="FILE",
+                help="your own OTBiolab+ .mat export (EMG columns in [uV] and a "
+                "force column 'acquired data[ %%(MVC)]') instead of openhdemg's "
+                "(default: none)",
+            ),
+            _SEED,
+            _out("hdemg.csv"),
+        ),
+        _run_hdemg,
+    ),
+    Experiment(
         ("teleop",),
         "simulated teleoperation study: TME and RR in the paper's 8 tasks (with "
         "--quick, about 10 s on a 2-core machine)",
@@ -254,7 +287,8 @@ EXPERIMENTS = (
 #: The help of each group of experiments.
 _GROUPS = {
     "reproduce": "rerun an experiment of the paper: shapes or tmg (with --quick, "
-    "about half a minute and 2 minutes on a 2-core machine)"
+    "about half a minute and 2 minutes on a 2-core machine), or the regressors on "
+    "recorded HD-EMG (hdemg)"
 }
 
 

@@ -1,6 +1,7 @@
 """Data sets: the 2-D shape images and their TME generator (:mod:`.shapes`), random
-CP mixtures (:mod:`.cp`), the tactile-myography simulator (:mod:`.tmg`) and
-recording files (:mod:`.recordings`)."""
+CP mixtures (:mod:`.cp`), the tactile-myography simulator (:mod:`.tmg`), recording
+files (:mod:`.recordings`) and a recorded HD-EMG contraction (:mod:`.hdemg`, not
+imported here: it fetches its file from PyPI)."""
 
 from __future__ import annotations
 

@@ -22,6 +22,7 @@ __all__ = [
     "check_methods",
     "choose_by_cv",
     "evenly_spaced",
+    "fit_gp",
     "iterate",
     "markdown_table",
     "progress_lines",
@@ -150,6 +151,32 @@ def choose_by_cv(
         dict(search.best_params_),
         f"GroupKFold({folds}) by {group_name}, {len(grid)} candidates",
     )
+
+
+def fit_gp(X: NDArray, Y: NDArray, max_train: int | None, seed: int) -> tuple[Any, int]:
+    """A Gaussian process (scikit-learn) on at most ``max_train`` evenly spaced
+    samples (exact GP is cubic in N): a constant times an RBF kernel plus white
+    noise, length scale starting at sqrt(P), hyperparameters by the marginal
+    likelihood, targets normalised.
+
+    Returns
+    -------
+    estimator, int
+        The fitted ``GaussianProcessRegressor`` and the number of samples used.
+    """
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, WhiteKernel
+    from sklearn.gaussian_process.kernels import ConstantKernel as C
+
+    rows = evenly_spaced(len(X), max_train)
+    p = X.shape[1]
+    kernel = C(1.0, (1e-3, 1e3)) * RBF(
+        np.sqrt(p), (1e-2 * np.sqrt(p), 1e2 * np.sqrt(p))
+    ) + WhiteKernel(1e-2, (1e-6, 1e1))
+    gp = GaussianProcessRegressor(
+        kernel=kernel, normalize_y=True, random_state=seed
+    ).fit(X[rows], Y[rows])
+    return gp, len(rows)
 
 
 @contextmanager

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from ... import TensorMixtureOfExperts, TensorRidge
 from ...datasets.tmg import CYCLE_S, MOVEMENTS, N_REPETITIONS
-from ..common import choose_by_cv, evenly_spaced, recorded_warnings
+from ..common import choose_by_cv, fit_gp, recorded_warnings
 from .settings import TmgSettings
 
 __all__ = ["MethodRun", "ParticipantData", "cv_groups", "fit_method"]
@@ -80,23 +80,6 @@ def _time_predictor(predictor: Any, X: NDArray) -> tuple[float, NDArray]:
     return 1000.0 * (clock() - t0) / len(X), out
 
 
-def _gp(X: NDArray, Y: NDArray, settings: TmgSettings) -> tuple[Any, int]:
-    """The GP, on at most ``max_train_gp`` samples (exact GP is cubic in N)."""
-    from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, WhiteKernel
-    from sklearn.gaussian_process.kernels import ConstantKernel as C
-
-    rows = evenly_spaced(len(X), settings.max_train_gp)
-    p = X.shape[1]
-    kernel = C(1.0, (1e-3, 1e3)) * RBF(
-        np.sqrt(p), (1e-2 * np.sqrt(p), 1e2 * np.sqrt(p))
-    ) + WhiteKernel(1e-2, (1e-6, 1e1))
-    gp = GaussianProcessRegressor(
-        kernel=kernel, normalize_y=True, random_state=settings.seed
-    ).fit(X[rows], Y[rows])
-    return gp, len(rows)
-
-
 def fit_method(method: str, data: ParticipantData, settings: TmgSettings) -> MethodRun:
     """Fit one method on ``data``, choosing its hyperparameters, and time it.
 
@@ -132,7 +115,7 @@ def fit_method(method: str, data: ParticipantData, settings: TmgSettings) -> Met
     with recorded_warnings() as caught:
         t0 = time.perf_counter()
         if method == "GP":
-            est, used = _gp(flat_tr, Ytr, settings)
+            est, used = fit_gp(flat_tr, Ytr, settings.max_train_gp, settings.seed)
             params: dict[str, Any] = {"kernel": str(est.kernel_)}
             cv = "marginal likelihood"
         elif method == "RR":
