@@ -89,52 +89,40 @@ def split_halves(
     return X[train], y[train], X[test], y[test]
 
 
-def _fit(method: str, Xtr: NDArray, ytr: NDArray, s: HdemgSettings) -> tuple:
+def _candidates(method: str, s: HdemgSettings) -> tuple[Any, list[dict[str, Any]]]:
+    """The estimator maker and the CV grid of one method (not GP)."""
     from .. import TensorMixtureOfExperts, TensorRidge
 
-    n = len(Xtr)
-    flat = Xtr.reshape(n, -1)
-    blocks = np.minimum(np.arange(n) * s.cv_blocks // n, s.cv_blocks - 1)
+    def ridge(**kw: Any) -> Any:
+        return TensorRidge(random_state=s.seed, **kw)
 
-    def choose(make: Any, grid: list[dict[str, Any]], X: NDArray) -> tuple:
-        return choose_by_cv(
-            make, grid, X, ytr, groups=blocks, folds=s.cv_blocks, group_name="block"
-        )
+    def mixture(**kw: Any) -> Any:
+        return TensorMixtureOfExperts(n_experts=s.n_experts, random_state=s.seed, **kw)
 
-    if method == "GP":
-        gp, _ = fit_gp(flat, ytr, None, s.seed)
-        return gp, {"kernel": str(gp.kernel_)}, "marginal likelihood", True
     if method == "RR":
-        grid = [{"alpha": a} for a in s.rr_alphas]
-        est, params, cv = choose(
-            lambda **kw: TensorRidge(rank=1, random_state=s.seed, **kw), grid, flat
-        )
-        return est, params, cv, True
+        return (lambda **kw: ridge(rank=1, **kw)), [{"alpha": a} for a in s.rr_alphas]
     if method == "ME":
-        grid = [{"gate_alpha": a, "expert_alpha": a} for a in s.me_alphas]
-        est, params, cv = choose(
-            lambda **kw: TensorMixtureOfExperts(
-                n_experts=s.n_experts, random_state=s.seed, **kw
-            ),
-            grid,
-            flat,
-        )
-        return est, params, cv, True
+        return mixture, [{"gate_alpha": a, "expert_alpha": a} for a in s.me_alphas]
     if method == "TRR":
-        grid = [{"rank": r} for r in s.trr_ranks]
-        est, params, cv = choose(
-            lambda **kw: TensorRidge(random_state=s.seed, **kw), grid, Xtr
-        )
-        return est, params, cv, False
-    grid = [{"gate_rank": g, "expert_rank": e} for g, e in s.tme_ranks]
-    est, params, cv = choose(
-        lambda **kw: TensorMixtureOfExperts(
-            n_experts=s.n_experts, random_state=s.seed, **kw
-        ),
-        grid,
-        Xtr,
+        return ridge, [{"rank": r} for r in s.trr_ranks]
+    return mixture, [{"gate_rank": g, "expert_rank": e} for g, e in s.tme_ranks]
+
+
+def _fit(method: str, Xtr: NDArray, ytr: NDArray, s: HdemgSettings) -> tuple:
+    """The fitted method, its chosen parameters, how, and whether it takes the
+    inputs flattened (RR, ME, GP) or as matrices (TRR, TME)."""
+    n = len(Xtr)
+    flat = method in ("RR", "ME", "GP")
+    X = Xtr.reshape(n, -1) if flat else Xtr
+    if method == "GP":
+        gp, _ = fit_gp(X, ytr, None, s.seed)
+        return gp, {"kernel": str(gp.kernel_)}, "marginal likelihood", flat
+    make, grid = _candidates(method, s)
+    blocks = np.minimum(np.arange(n) * s.cv_blocks // n, s.cv_blocks - 1)
+    est, params, cv = choose_by_cv(
+        make, grid, X, ytr, groups=blocks, folds=s.cv_blocks, group_name="block"
     )
-    return est, params, cv, False
+    return est, params, cv, flat
 
 
 def run_hdemg(settings: HdemgSettings | None = None) -> HdemgResult:
