@@ -6,8 +6,9 @@ from __future__ import annotations
 from ..seeding import participant_rng
 from .anatomy import Anatomy
 from .bracelet import ADC_MAX, N_ALONG, N_AROUND, N_TAXELS, torus_bumps
+from .effort import effort_activation
 from .movements import MOVEMENTS, NOMINAL_CENTRES, TELEOP_MOVEMENTS
-from .parameters import TMGParameters
+from .parameters import MECHANISM_GROUPS, TMGParameters
 from .preprocessing import lowpass, preprocess, train_test_split
 from .protocol import (
     ACTIVATION_S,
@@ -28,11 +29,13 @@ from .simulate import (
     simulate_recording,
     simulate_study,
 )
+from .streams import mechanism_seed
 
 __all__ = [
     "ACTIVATION_S",
     "ADC_MAX",
     "CYCLE_S",
+    "MECHANISM_GROUPS",
     "MOVEMENTS",
     "NOMINAL_CENTRES",
     "N_ALONG",
@@ -50,7 +53,9 @@ __all__ = [
     "Recording",
     "TMGParameters",
     "cycle_profile",
+    "effort_activation",
     "lowpass",
+    "mechanism_seed",
     "participant_activation",
     "participant_rng",
     "preprocess",

@@ -4,7 +4,7 @@ and its forward model: frames for any muscle activation, one frame or a block.""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -14,8 +14,19 @@ from numpy.typing import NDArray
 from ..checks import check_participant
 from ..seeding import participant_rng
 from .bracelet import ADC_MAX, N_ALONG, N_AROUND, torus_bumps
+from .deformation import Deformation, deformed_rise, draw_deformation
 from .movements import MOVEMENTS, NOMINAL_CENTRES, check_movements
 from .parameters import TMGParameters
+from .sensor import (
+    TIME_FIELDS,
+    SensorDraws,
+    SensorState,
+    draw_sensor,
+    fatigue_factors,
+    relax,
+    sensor_counts,
+)
+from .streams import mechanism_seed
 
 __all__ = ["Anatomy"]
 
@@ -51,6 +62,24 @@ class Anatomy:
         Crosstalk, saturation and noise (and the rest of the simulator's settings).
     participant : int, default=0
         Identifier, for the recordings made with this anatomy.
+    seed : numpy SeedSequence, optional
+        Root of the switchable mechanisms' own streams (``MECHANISM_GROUPS``);
+        :meth:`draw` sets it from its random source. If omitted,
+        ``SeedSequence(0, spawn_key=(participant,))``.
+    rate_hz : float, optional
+        Frame rate (Hz), needed by the time-dependent mechanisms (drift, creep,
+        hysteresis, fatigue, coloured noise, spikes); see :meth:`with_rate`.
+
+    Notes
+    -----
+    With every mechanism of ``MECHANISM_GROUPS`` off (the defaults) the forward
+    model is the one above, bit for bit. With the deformation, rotation,
+    non-stationarity or sensor mechanisms on, :meth:`frames` applies them too; all
+    are causal. The time-dependent ones keep their memory (and clock) in a state
+    shared by this anatomy and its :meth:`shifted` copies, so each call to
+    :meth:`frames` advances time, and frames computed one at a time equal the same
+    frames computed as one block. They need ``rate_hz``: build the anatomy with
+    :meth:`with_rate` first (:func:`simulate_recording` does).
 
     Examples
     --------
@@ -75,6 +104,8 @@ class Anatomy:
     baseline: NDArray[np.float64]
     parameters: TMGParameters = field(default_factory=TMGParameters)
     participant: int = 0
+    seed: np.random.SeedSequence | None = None
+    rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         m = len(self.movements)
@@ -95,6 +126,12 @@ class Anatomy:
         if not np.all(self.widths > 0):
             raise ValueError("widths must be > 0")
         object.__setattr__(self, "movements", tuple(self.movements))
+        if self.rate_hz is not None:
+            if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
+                raise ValueError(f"rate_hz must be > 0; found {self.rate_hz!r}")
+            object.__setattr__(self, "rate_hz", float(self.rate_hz))
+        # Memory of the time-dependent mechanisms, shared with shifted copies.
+        object.__setattr__(self, "_shared", {})
 
     @classmethod
     def draw(
@@ -153,7 +190,10 @@ class Anatomy:
         base_var = np.tensordot(rng.normal(0, 1, 4), base_bumps, axes=1)
         base_var /= max(float(base_var.std()), 1e-12)
         baseline = p.baseline_counts * (1 + base_var / 4)
-        return cls(movements, centres, widths, amplitudes, baseline, p, participant)
+        seed = mechanism_seed(rng, participant)
+        return cls(
+            movements, centres, widths, amplitudes, baseline, p, participant, seed
+        )
 
     def shifted(self, shift: Sequence[float] | NDArray[np.float64]) -> Anatomy:
         """The same forearm with the bracelet displaced by ``shift`` taxels.
@@ -171,15 +211,88 @@ class Anatomy:
         shift = np.asarray(shift, dtype=np.float64)
         if shift.shape != (2,) or not np.all(np.isfinite(shift)):
             raise ValueError(f"shift must be 2 finite numbers; found {shift!r}")
-        return Anatomy(
-            self.movements,
-            self.centres + shift,
-            self.widths,
-            self.amplitudes,
-            self.baseline,
-            self.parameters,
-            self.participant,
+        moved = replace(self, centres=self.centres + shift)
+        object.__setattr__(moved, "_shared", self._shared)
+        return moved
+
+    def with_rate(self, rate_hz: float) -> Anatomy:
+        """The same forearm read at ``rate_hz``, with a fresh clock and memory of the
+        time-dependent mechanisms (start of a recording).
+
+        Parameters
+        ----------
+        rate_hz : float
+            Frame rate (Hz) of the following calls to :meth:`frames`.
+
+        Returns
+        -------
+        Anatomy
+        """
+        return replace(self, rate_hz=rate_hz)
+
+    @cached_property
+    def _root(self) -> np.random.SeedSequence:
+        if self.seed is not None:
+            return self.seed
+        return np.random.SeedSequence(0, spawn_key=(self.participant,))
+
+    @cached_property
+    def mechanisms_on(self) -> bool:
+        """Whether a mechanism of the forward model is on (groups ``deformation``,
+        ``rotation``, ``nonstationarity`` or ``sensor`` of ``MECHANISM_GROUPS``)."""
+        p = self.parameters
+        groups = ("deformation", "rotation", "nonstationarity", "sensor")
+        return any(p.uses(g) for g in groups)
+
+    @cached_property
+    def deformation(self) -> Deformation:
+        """This forearm's draws of the deformation and rotation mechanisms."""
+        return draw_deformation(
+            self.movements, self.widths, self.parameters, self._root
         )
+
+    @cached_property
+    def sensor_draws(self) -> SensorDraws:
+        """This bracelet's draws of the drift and sensor mechanisms, per taxel."""
+        return draw_sensor(self.parameters, self._root)
+
+    def _state(self) -> SensorState:
+        if "state" not in self._shared:
+            self._shared["state"] = SensorState(self._root, len(self.movements))
+        return self._shared["state"]
+
+    def _mechanism_frames(
+        self, a: NDArray[np.float64], random_state: np.random.Generator | None
+    ) -> NDArray[np.float64]:
+        """Flat frames (n, 320) with the switchable mechanisms (Notes)."""
+        p = self.parameters
+        rate = self.rate_hz
+        timed = [name for name in TIME_FIELDS if getattr(p, name) > 0]
+        if timed and rate is None:
+            raise ValueError(
+                f"the mechanisms {timed} depend on time and need the frame rate: "
+                "use anatomy.with_rate(rate_hz) before frames()"
+            )
+        state = self._state()
+        response = self.response(a)
+        if p.fatigue_per_min > 0:
+            response = response * fatigue_factors(state, a, p, float(rate))
+        if p.uses("deformation") or p.uses("rotation"):
+            pressure = deformed_rise(
+                self.centres,
+                self.widths,
+                self.amplitudes,
+                self.deformation,
+                p,
+                a,
+                response,
+            )
+        else:
+            pressure = response @ self._flat_patterns
+        if rate is not None:
+            pressure = relax(pressure, state, p, rate)
+        pressure += self._flat_baseline
+        return sensor_counts(pressure, state, self.sensor_draws, p, rate, random_state)
 
     @cached_property
     def _flat_patterns(self) -> NDArray[np.float64]:
@@ -225,6 +338,12 @@ class Anatomy:
         -------
         ndarray of shape (8, 40) or (n, 8, 40)
             12-bit counts (float64 integers in [0, 4095]).
+
+        Notes
+        -----
+        With mechanisms of ``MECHANISM_GROUPS`` on, see the class' Notes: the
+        coloured noise and the spikes come from the mechanisms' own streams (also
+        without ``random_state``), and each call advances the clock.
         """
         a = np.asarray(activation, dtype=np.float64)
         m = len(self.movements)
@@ -234,6 +353,9 @@ class Anatomy:
             )
         single = a.ndim == 1
         a2 = a[None, :] if single else a
+        shape = (N_ALONG, N_AROUND) if single else (len(a2), N_ALONG, N_AROUND)
+        if self.mechanisms_on:
+            return self._mechanism_frames(a2, random_state).reshape(shape)
         # Same operations, in the same order, as the original simulator: the
         # offline recordings stay bit-identical for a seed.
         pressure = self.response(a2) @ self._flat_patterns
@@ -242,5 +364,4 @@ class Anatomy:
         if random_state is not None and noise > 0:
             pressure += random_state.normal(0, noise, pressure.shape)
         frames = np.clip(np.round(pressure), 0, ADC_MAX)
-        shape = (N_ALONG, N_AROUND) if single else (len(a2), N_ALONG, N_AROUND)
         return frames.reshape(shape)

@@ -3,11 +3,41 @@ what it models and its default (the table of docs/data.md)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-__all__ = ["TMGParameters"]
+__all__ = ["MECHANISM_GROUPS", "TMGParameters"]
+
+#: The switchable mechanisms (all off by default), by group: ``without(group)``
+#: switches a whole group off, for ablations. Modules: ``effort`` (effort),
+#: ``deformation`` (deformation, rotation), ``sensor`` (nonstationarity, sensor).
+MECHANISM_GROUPS: dict[str, tuple[str, ...]] = {
+    "effort": ("effort_gain_sd", "timing_jitter_s", "ramp_shape_sd"),
+    "deformation": (
+        "pattern_shift_taxels",
+        "pattern_widen",
+        "recruitment_components",
+        "negative_loading",
+    ),
+    "rotation": ("supination_taxels",),
+    "nonstationarity": (
+        "drift_counts_per_min",
+        "creep_fraction",
+        "creep_tau_s",
+        "hysteresis",
+        "fatigue_per_min",
+    ),
+    "sensor": (
+        "power_law_exponent",
+        "taxel_gain_sd",
+        "dead_taxels",
+        "stuck_taxels",
+        "pink_noise_counts",
+        "spike_rate_hz",
+        "spike_counts",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -46,6 +76,78 @@ class TMGParameters:
     response_tau_s : float, default=0.3
         Time constant (s) of the first-order response of the activation.
 
+    The fields below switch on extra mechanisms; every one is 0 (off) by default,
+    and with all of them at 0 the simulator's output is bit-identical to the one
+    without them. All are *assumed*, their strengths to be calibrated
+    (docs/data.md). :data:`MECHANISM_GROUPS` groups them; :meth:`without` switches a
+    group off. Effort (group ``effort``, what the muscles do; the stimulus stays the
+    ground truth):
+
+    effort_gain_sd : float, default=0.0
+        Log-normal s.d. of a gain per cycle (repetition and movement) on the
+        participant's response; the activation is clipped to [0, 1.5].
+    timing_jitter_s : float, default=0.0
+        S.d. (s) of a per-cycle onset shift of the participant's response.
+    ramp_shape_sd : float, default=0.0
+        S.d. of ``log gamma`` of a per-cycle exponent: the response is ``level **
+        gamma``, so the ramps are not the cue's shape.
+
+    Deformation (group ``deformation``) and rotation (group ``rotation``):
+
+    pattern_shift_taxels : float, default=0.0
+        Taxels around the forearm by which a movement's bump centre moves, times
+        its activation.
+    pattern_widen : float, default=0.0
+        A bump's width grows by the factor ``1 + pattern_widen * activation``.
+    recruitment_components : float, default=0.0
+        Integer number of smaller sub-bumps per movement, each recruited only above
+        its own activation threshold (drawn in (0.2, 0.8)); 0 is off.
+    negative_loading : float, default=0.0
+        Relative size of a pressure drop of each movement on the opposite side of
+        the forearm (half a turn around, the antagonist side).
+    supination_taxels : float, default=0.0
+        Slip of the whole pattern around the forearm (taxels) times the activation
+        of the rotating movement(s): ``wrist_supination``, or, in a movement set
+        without it, one movement drawn per participant.
+
+    Non-stationarity (group ``nonstationarity``; need the frame rate, see
+    :meth:`Anatomy.with_rate`):
+
+    drift_counts_per_min : float, default=0.0
+        S.d. over taxels of a linear baseline drift (counts per minute).
+    creep_fraction : float, default=0.0
+        Fraction by which a sustained pressure rise relaxes (creep); on only
+        together with ``creep_tau_s > 0``.
+    creep_tau_s : float, default=0.0
+        Time constant (s) of the creep.
+    hysteresis : float, default=0.0
+        Fraction of the pressure rise whose unloading lags the loading (an
+        exponential lag of 2 s that acts only while the pressure decreases).
+    fatigue_per_min : float, default=0.0
+        Fractional loss of a movement's amplitude per minute of its accumulated
+        activation (``exp(-fatigue_per_min * minutes)``).
+
+    Sensor (group ``sensor``):
+
+    power_law_exponent : float, default=0.0
+        Exponent ``e`` of the force-sensing resistor's response, ``counts = 4095 *
+        (pressure / 4095) ** e``; 0 is off (linear).
+    taxel_gain_sd : float, default=0.0
+        Log-normal s.d. of a fixed gain per taxel.
+    dead_taxels : float, default=0.0
+        Fraction of taxels (``round(fraction * 320)``) that read a constant 0.
+    stuck_taxels : float, default=0.0
+        Fraction of taxels (``round(fraction * 320)``, none of them dead) that read
+        a constant value drawn uniformly in 0..4095.
+    pink_noise_counts : float, default=0.0
+        S.d. (counts) of a coloured noise per taxel: the sum of three AR(1)
+        processes of equal variance with time constants 0.1, 1 and 10 s.
+    spike_rate_hz : float, default=0.0
+        Rate (events per second, Poisson) of motion spikes.
+    spike_counts : float, default=0.0
+        Peak (counts) of a spike: a bump of s.d. 1.5 taxels at a random place,
+        decaying with a time constant of 0.1 s.
+
     Examples
     --------
     >>> from tme.datasets.tmg import TMGParameters
@@ -65,6 +167,27 @@ class TMGParameters:
     noise_counts: float = 8.0
     lag_s: float = 0.3
     response_tau_s: float = 0.3
+    # Mechanisms, all off (0) by default: see MECHANISM_GROUPS.
+    effort_gain_sd: float = 0.0
+    timing_jitter_s: float = 0.0
+    ramp_shape_sd: float = 0.0
+    pattern_shift_taxels: float = 0.0
+    pattern_widen: float = 0.0
+    recruitment_components: float = 0.0
+    negative_loading: float = 0.0
+    supination_taxels: float = 0.0
+    drift_counts_per_min: float = 0.0
+    creep_fraction: float = 0.0
+    creep_tau_s: float = 0.0
+    hysteresis: float = 0.0
+    fatigue_per_min: float = 0.0
+    power_law_exponent: float = 0.0
+    taxel_gain_sd: float = 0.0
+    dead_taxels: float = 0.0
+    stuck_taxels: float = 0.0
+    pink_noise_counts: float = 0.0
+    spike_rate_hz: float = 0.0
+    spike_counts: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -73,3 +196,45 @@ class TMGParameters:
                 raise ValueError(f"{f.name} must be finite and >= 0; found {value!r}")
         if self.pattern_width == 0:
             raise ValueError("pattern_width must be > 0; found 0")
+        if not float(self.recruitment_components).is_integer():
+            raise ValueError(
+                "recruitment_components must be an integer >= 0; found "
+                f"{self.recruitment_components!r}"
+            )
+        for name in ("creep_fraction", "hysteresis", "dead_taxels", "stuck_taxels"):
+            if getattr(self, name) > 1:
+                raise ValueError(f"{name} must be <= 1; found {getattr(self, name)!r}")
+        if self.dead_taxels + self.stuck_taxels > 1:
+            raise ValueError(
+                "dead_taxels + stuck_taxels must be <= 1; found "
+                f"{self.dead_taxels + self.stuck_taxels!r}"
+            )
+
+    def without(self, group: str) -> TMGParameters:
+        """A copy with the mechanisms of ``group`` switched off (set to 0).
+
+        Parameters
+        ----------
+        group : str
+            A key of :data:`MECHANISM_GROUPS`.
+
+        Examples
+        --------
+        >>> p = TMGParameters(dead_taxels=0.1, creep_tau_s=5.0, creep_fraction=0.2)
+        >>> q = p.without("sensor")
+        >>> q.dead_taxels, q.creep_tau_s
+        (0.0, 5.0)
+        """
+        if group not in MECHANISM_GROUPS:
+            raise ValueError(
+                f"unknown mechanism group {group!r}; known: {tuple(MECHANISM_GROUPS)}"
+            )
+        return replace(self, **dict.fromkeys(MECHANISM_GROUPS[group], 0.0))
+
+    def uses(self, group: str) -> bool:
+        """Whether any mechanism of ``group`` is on (see :data:`MECHANISM_GROUPS`)."""
+        if group not in MECHANISM_GROUPS:
+            raise ValueError(
+                f"unknown mechanism group {group!r}; known: {tuple(MECHANISM_GROUPS)}"
+            )
+        return any(getattr(self, name) != 0 for name in MECHANISM_GROUPS[group])

@@ -7,15 +7,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from ..checks import check_participant, check_rate, is_integer
 from ..seeding import participant_rng
 from .anatomy import Anatomy
 from .bracelet import N_ALONG, N_AROUND
+from .effort import effort_activation, first_order_response
 from .parameters import TMGParameters
 from .protocol import OFFLINE_PROTOCOL, PHASES, Protocol
 from .recording import Recording
+from .streams import mechanism_seed
 
 __all__ = [
     "participant_activation",
@@ -58,10 +59,9 @@ def participant_activation(
     ((140, 4), 0.0, True)
     """
     p = TMGParameters() if parameters is None else parameters
-    activation = protocol.stimulus(np.asarray(timestamps) - p.lag_s)
-    if p.response_tau_s > 0:
-        alpha = 1 - np.exp(-1 / (rate_hz * p.response_tau_s))
-        activation = signal.lfilter([alpha], [1, -(1 - alpha)], activation, axis=0)
+    activation = first_order_response(
+        protocol.stimulus(np.asarray(timestamps) - p.lag_s), rate_hz, p
+    )
     return activation
 
 
@@ -92,6 +92,14 @@ def simulate_recording(
     -------
     Recording
         With ``movements = protocol.movements``.
+
+    Notes
+    -----
+    With the ``effort`` mechanisms on (``MECHANISM_GROUPS``), the activation is
+    :func:`effort_activation` (its draws from the mechanisms' own streams of
+    ``random_state``); the stimulus is still the cue. With time-dependent
+    mechanisms on, the anatomy is read through ``anatomy.with_rate(rate_hz)``: a
+    fresh clock at the start of the recording, shared by the repetitions.
 
     Examples
     --------
@@ -133,7 +141,13 @@ def simulate_recording(
     if shifts.shape != (n_rep, 2):
         raise ValueError(f"shifts must have shape ({n_rep}, 2); found {shifts.shape}")
 
-    activation = participant_activation(protocol, t, rate_hz, p)
+    if p.uses("effort"):
+        root = mechanism_seed(rng, anatomy.participant)
+        activation = effort_activation(protocol, t, rate_hz, p, root)
+    else:
+        activation = participant_activation(protocol, t, rate_hz, p)
+    if anatomy.mechanisms_on:
+        anatomy = anatomy.with_rate(rate_hz)
     frames = np.empty((n, N_ALONG, N_AROUND))
     # Repetitions are contiguous in time, so the noise drawn block by block is the
     # noise of one draw for the whole recording.
