@@ -11,9 +11,11 @@ import tme
 from tme.datasets.tmg import TMGParameters
 from tme.experiments.tmg import TmgSettings
 from tme.experiments.tmg.calibration import (
+    REFERENCE,
     TARGETS,
     TOLERANCE,
     _score,
+    build_parameters,
     calibrate,
     score_parameters,
 )
@@ -59,10 +61,22 @@ def test_calibration_fits_nothing_but_rr_and_gp(monkeypatch):
 
 
 def test_the_search_keeps_the_lowest_loss():
-    start = TMGParameters()
-    best, history = calibrate(start, {"noise_counts": (8.0, 200.0)}, 1, TINY)
+    best, history = calibrate(
+        {"noise_counts": 8.0}, {"noise_counts": (8.0, 200.0)}, 1, TINY
+    )
     # the start, then the one new value (8.0 is the start's)
     assert len(history) == 2
     losses = [h["loss"] for h in history]
-    assert best.noise_counts == (8.0, 200.0)[int(np.argmin(losses))]
+    assert best["noise_counts"] == (8.0, 200.0)[int(np.argmin(losses))]
     assert history[1]["parameters"]["noise_counts"] == 200.0
+
+
+def test_a_group_knob_scales_the_reference_strengths_and_keeps_the_shapes():
+    p = build_parameters({"nonstationarity": 3.0, "sensor": 100.0})
+    assert p.drift_counts_per_min == 3 * REFERENCE["drift_counts_per_min"]
+    assert p.creep_tau_s == REFERENCE["creep_tau_s"]  # a shape
+    assert p.power_law_exponent == REFERENCE["power_law_exponent"]
+    assert p.dead_taxels + p.stuck_taxels == pytest.approx(1.0)  # capped, shared
+    assert not p.uses("effort") and p.uses("sensor")
+    with pytest.raises(TypeError):
+        build_parameters({"no_such_knob": 1.0})

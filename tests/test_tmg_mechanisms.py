@@ -4,7 +4,7 @@ test checks one mechanism's own property, on against off. No model is fitted."""
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -418,3 +418,32 @@ def test_spikes_occur_at_the_rate() -> None:
     assert abs(jumps.sum() - mu) < 5 * np.sqrt(mu)
     quiet = _quiet(rate=rate, spike_counts=400.0).frames(rest)
     assert np.all(quiet == quiet[0])
+
+
+def test_participant_spread_scales_each_participants_strengths_reproducibly():
+    from tme.datasets.tmg import simulate_participant
+    from tme.datasets.tmg.parameters import SPREAD_FIELDS
+
+    base = TMGParameters(drift_counts_per_min=30.0, taxel_gain_sd=0.2)
+    spread = replace(base, participant_spread=0.8)
+    factors = []
+    for participant in range(4):
+        q = spread.for_participant(np.random.default_rng(participant))
+        ratios = {
+            name: getattr(q, name) / getattr(base, name)
+            for name in SPREAD_FIELDS
+            if getattr(base, name) > 0
+        }
+        # one factor for every strength of a participant
+        assert len(set(np.round(list(ratios.values()), 12))) == 1
+        factors.append(next(iter(ratios.values())))
+    assert len(set(np.round(factors, 12))) == 4  # and another for each participant
+    a = simulate_participant(1, 5.0, 0, spread)
+    b = simulate_participant(1, 5.0, 0, spread)
+    np.testing.assert_array_equal(a.frames, b.frames)
+    assert not np.array_equal(a.frames, simulate_participant(1, 5.0, 0, base).frames)
+    # off: the same recording as without the field
+    np.testing.assert_array_equal(
+        simulate_participant(1, 5.0, 0, replace(base, participant_spread=0.0)).frames,
+        simulate_participant(1, 5.0, 0, base).frames,
+    )

@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-__all__ = ["MECHANISM_GROUPS", "TMGParameters"]
+__all__ = ["MECHANISM_GROUPS", "SPREAD_FIELDS", "TMGParameters"]
 
 #: The switchable mechanisms (all off by default), by group: ``without(group)``
 #: switches a whole group off, for ablations. Modules: ``effort`` (effort),
@@ -148,6 +148,14 @@ class TMGParameters:
         Peak (counts) of a spike: a bump of s.d. 1.5 taxels at a random place,
         decaying with a time constant of 0.1 s.
 
+    Between participants (in no group):
+
+    participant_spread : float, default=0.0
+        Log-normal s.d. of one factor per participant that multiplies the strength
+        of every mechanism and ``session_shift`` (:meth:`for_participant`; applied by
+        :func:`simulate_participant`): participants differ in how well the bracelet
+        fits and how steadily they follow the cue, not only in their anatomy.
+
     Examples
     --------
     >>> from tme.datasets.tmg import TMGParameters
@@ -188,6 +196,7 @@ class TMGParameters:
     pink_noise_counts: float = 0.0
     spike_rate_hz: float = 0.0
     spike_counts: float = 0.0
+    participant_spread: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -238,3 +247,39 @@ class TMGParameters:
                 f"unknown mechanism group {group!r}; known: {tuple(MECHANISM_GROUPS)}"
             )
         return any(getattr(self, name) != 0 for name in MECHANISM_GROUPS[group])
+
+    def for_participant(self, rng: np.random.Generator) -> TMGParameters:
+        """The parameters of one participant: with ``participant_spread`` > 0, the
+        strengths of :data:`SPREAD_FIELDS` multiplied by ``exp(N(0, spread))`` drawn
+        from ``rng`` (fractions then capped at 1, dead plus stuck taxels at 1); the
+        same parameters otherwise, and nothing drawn.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> p = TMGParameters(participant_spread=0.5, drift_counts_per_min=10.0)
+        >>> q = p.for_participant(np.random.default_rng(0))
+        >>> bool(q.drift_counts_per_min / 10.0 == q.session_shift / 0.5 != 1.0)
+        True
+        """
+        if self.participant_spread == 0:
+            return self
+        factor = float(np.exp(rng.normal(0.0, self.participant_spread)))
+        scaled = {name: getattr(self, name) * factor for name in SPREAD_FIELDS}
+        for name in ("creep_fraction", "hysteresis", "negative_loading"):
+            scaled[name] = min(scaled[name], 1.0)
+        broken = scaled["dead_taxels"] + scaled["stuck_taxels"]
+        if broken > 1:
+            scaled["dead_taxels"] /= broken
+            scaled["stuck_taxels"] /= broken
+        return replace(self, **scaled)
+
+
+#: What ``participant_spread`` scales: every mechanism's strength but the time
+#: constant of creep, the number of recruited components and the power law's
+#: exponent (a shape, not a strength), and the bracelet's shift between sessions.
+_SHAPES = ("creep_tau_s", "recruitment_components", "power_law_exponent")
+SPREAD_FIELDS: tuple[str, ...] = (
+    *(n for group in MECHANISM_GROUPS.values() for n in group if n not in _SHAPES),
+    "session_shift",
+)

@@ -16,7 +16,7 @@ from .effort import effort_activation, first_order_response
 from .parameters import TMGParameters
 from .protocol import OFFLINE_PROTOCOL, PHASES, Protocol
 from .recording import Recording
-from .streams import mechanism_seed
+from .streams import mechanism_rng, mechanism_seed
 
 __all__ = [
     "participant_activation",
@@ -222,6 +222,10 @@ def simulate_participant(
     rate_hz = check_rate(rate_hz)
     protocol = OFFLINE_PROTOCOL if protocol is None else protocol
     rng = participant_rng(random_state, participant)
+    if parameters is not None and parameters.participant_spread > 0:
+        # from the mechanisms' own stream: the main stream's draws are unchanged
+        spread = mechanism_rng(mechanism_seed(rng, participant), "spread")
+        parameters = parameters.for_participant(spread)
     anatomy = Anatomy.draw(participant, rng, parameters, protocol.movements)
     return simulate_recording(anatomy, protocol, rate_hz, rng)
 

@@ -26,6 +26,7 @@ TAGS: dict[str, int] = {
     "pink": 32,
     "spike_count": 33,
     "spike_place": 34,
+    "spread": 40,
 }
 
 

@@ -20,16 +20,18 @@ from typing import Any
 
 import numpy as np
 
-from ...datasets.tmg import TMGParameters
+from ...datasets.tmg import MECHANISM_GROUPS, TMGParameters
 from ...files import write_atomic
 from .settings import TmgSettings
 from .study import run_tmg
 
 __all__ = [
     "CALIBRATION_METHODS",
+    "REFERENCE",
     "TARGETS",
     "TOLERANCE",
     "CalibrationScore",
+    "build_parameters",
     "calibrate",
     "score_parameters",
 ]
@@ -42,6 +44,63 @@ TARGETS: dict[str, tuple[float, float]] = {"RR": (0.41, 0.23), "GP": (0.31, 0.05
 TOLERANCE = 0.20
 #: The only methods calibration may fit.
 CALIBRATION_METHODS = ("RR", "GP")
+
+#: The strength of every mechanism at group scale 1, set before any calibration
+#: run as a moderate value of each effect (docs/reproduction.md, "Calibrating the
+#: simulator"); a group's scale multiplies its strengths, its shapes (the creep's
+#: time constant, the number of sub-bumps, the power law's exponent) stay.
+REFERENCE: dict[str, float] = {
+    "effort_gain_sd": 0.3,
+    "timing_jitter_s": 0.3,
+    "ramp_shape_sd": 0.3,
+    "pattern_shift_taxels": 1.0,
+    "pattern_widen": 0.3,
+    "recruitment_components": 2.0,
+    "negative_loading": 0.2,
+    "supination_taxels": 1.0,
+    "drift_counts_per_min": 20.0,
+    "creep_fraction": 0.2,
+    "creep_tau_s": 5.0,
+    "hysteresis": 0.2,
+    "fatigue_per_min": 0.05,
+    "power_law_exponent": 0.7,
+    "taxel_gain_sd": 0.2,
+    "dead_taxels": 0.02,
+    "stuck_taxels": 0.01,
+    "pink_noise_counts": 20.0,
+    "spike_rate_hz": 0.05,
+    "spike_counts": 200.0,
+}
+_SHAPES = ("creep_tau_s", "recruitment_components", "power_law_exponent")
+_CAPPED = ("creep_fraction", "hysteresis", "negative_loading", "dead_taxels")
+
+
+def build_parameters(knobs: dict[str, float]) -> TMGParameters:
+    """The simulator parameters of a calibration point.
+
+    ``knobs`` maps a mechanism group (``MECHANISM_GROUPS``) to its scale on
+    :data:`REFERENCE` (a group not named stays off), and any other key to the
+    value of that :class:`TMGParameters` field.
+
+    Examples
+    --------
+    >>> build_parameters({"sensor": 2.0, "noise_counts": 16.0}).pink_noise_counts
+    40.0
+    """
+    values: dict[str, float] = {}
+    for key, value in knobs.items():
+        if key in MECHANISM_GROUPS:
+            for name in MECHANISM_GROUPS[key]:
+                base = REFERENCE[name]
+                scaled = base if name in _SHAPES else base * value
+                values[name] = min(scaled, 1.0) if name in _CAPPED else scaled
+        else:
+            values[key] = value
+    broken = values.get("dead_taxels", 0.0) + values.get("stuck_taxels", 0.0)
+    if broken > 1:  # the two share the taxels
+        values["dead_taxels"] /= broken
+        values["stuck_taxels"] /= broken
+    return TMGParameters(**values)
 
 
 @dataclass(frozen=True)
@@ -125,39 +184,42 @@ def score_parameters(
 
 
 def calibrate(
-    start: TMGParameters,
+    start: dict[str, float],
     search: dict[str, tuple[float, ...]],
     rounds: int = 2,
     settings: TmgSettings | None = None,
     n_jobs: int | None = None,
     log: Any = None,
-) -> tuple[TMGParameters, list[dict[str, Any]]]:
-    """Coordinate search: for each parameter of ``search`` in turn, the value of
-    its candidates with the lowest loss is kept; ``rounds`` passes.
+) -> tuple[dict[str, float], list[dict[str, Any]]]:
+    """Coordinate search over the knobs of :func:`build_parameters`: for each knob
+    of ``search`` in turn, the candidate with the lowest loss is kept; ``rounds``
+    passes.
 
     Returns
     -------
-    TMGParameters, list of dict
-        The best set, and every evaluation (parameters, means, spreads, loss) in
-        the order it ran.
+    dict, list of dict
+        The best knobs, and every evaluation (knobs, parameters, means, spreads,
+        loss) in the order it ran.
     """
     history: list[dict[str, Any]] = []
 
-    def evaluate(p: TMGParameters) -> CalibrationScore:
+    def evaluate(knobs: dict[str, float]) -> CalibrationScore:
+        p = build_parameters(knobs)
         score = score_parameters(p, settings, n_jobs=n_jobs)
-        entry = {"parameters": asdict(p), **asdict(score)}
+        entry = {"knobs": dict(knobs), "parameters": asdict(p), **asdict(score)}
         history.append(entry)
         if log is not None:
-            log(json.dumps({k: entry[k] for k in ("mean", "sd", "loss", "within")}))
+            shown = {k: entry[k] for k in ("knobs", "mean", "sd", "loss", "within")}
+            log(json.dumps(shown))
         return score
 
-    best, best_score = start, evaluate(start)
+    best, best_score = dict(start), evaluate(start)
     for _ in range(rounds):
         for name, values in search.items():
             for value in values:
-                if getattr(best, name) == value:
+                if best.get(name) == value:
                     continue
-                candidate = replace(best, **{name: value})
+                candidate = {**best, name: value}
                 score = evaluate(candidate)
                 if score.loss < best_score.loss:
                     best, best_score = candidate, score
@@ -165,29 +227,28 @@ def calibrate(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tme.experiments.tmg.calibration``: score one parameter set, or
-    search, and write the evaluations as JSON."""
+    """``python -m tme.experiments.tmg.calibration``: search from ``--start`` over
+    ``--search`` and write every evaluation as JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parameters", default="{}", help="start: JSON object")
-    parser.add_argument("--search", default="{}", help="JSON: name -> [values]")
+    parser.add_argument("--start", default="{}", help="JSON: knob -> value")
+    parser.add_argument("--search", default="{}", help="JSON: knob -> [values]")
     parser.add_argument("--rounds", type=int, default=1)
     parser.add_argument("--participants", type=int, default=9)
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the evaluations")
     args = parser.parse_args(argv)
-    from .settings import parameters_from_json
-
-    start = parameters_from_json(args.parameters)
-    search = {k: tuple(v) for k, v in json.loads(args.search).items()}
+    start = {k: float(v) for k, v in json.loads(args.start).items()}
+    search = {k: tuple(float(x) for x in v) for k, v in json.loads(args.search).items()}
     settings = TmgSettings(
         n_participants=args.participants, methods=CALIBRATION_METHODS
     )
     best, history = calibrate(
         start, search, args.rounds, settings, n_jobs=args.jobs, log=print
     )
-    print("best:", json.dumps(asdict(best)))
+    print("best:", json.dumps(best))
     if args.out:
-        text = json.dumps({"best": asdict(best), "evaluations": history}, indent=1)
+        payload = {"best": best, "targets": TARGETS, "evaluations": history}
+        text = json.dumps(payload, indent=1)
         print("wrote", write_atomic(Path(args.out), text.encode()))
     return 0
 
