@@ -12,7 +12,12 @@ from scipy.io import savemat
 from tme.cli import main
 from tme.datasets import hdemg
 from tme.datasets.hdemg import HdEmgRecording, load_otb_mat, rms_windows
-from tme.experiments.hdemg import HdemgSettings, run_hdemg, split_halves
+from tme.experiments.hdemg import (
+    HdemgSettings,
+    run_hdemg,
+    split_halves,
+    split_recording,
+)
 
 RATE = 2048.0
 
@@ -80,17 +85,18 @@ def test_rms_windows_are_causal_rms_of_band_passed_quarters():
     # 96 Hz: exactly 3 periods in a 64-sample quarter at 2048 Hz
     emg = np.stack([3 * np.sin(2 * np.pi * 96 * t), rng.normal(size=n)], axis=1)
     rec = HdEmgRecording(emg, np.linspace(0, 50, n), RATE, ("a", "b"))
-    X, y, end = rms_windows(rec, window=256, hop=128, quarters=4)
+    X, y, start, end = rms_windows(rec, window=256, hop=128, quarters=4)
     assert X.shape == ((n - 256) // 128 + 1, 4, 2)
     # The sine passes the 20-500 Hz band: RMS amplitude / sqrt(2) once the filter
     # has settled. Butterworth of order 4 per edge: the gain at 96 Hz is 1 within
     # (20/96)^8 + (96/500)^8 < 1e-5; the start-up transient decays within ~0.1 s.
     np.testing.assert_allclose(X[8:, :, 0], 3 / np.sqrt(2), rtol=1e-4)
     np.testing.assert_array_equal(y, rec.force[(end * RATE).round().astype(int)] / 100)
+    np.testing.assert_array_equal((end - start) * RATE, 255)  # first to last sample
     # causal: changing the last second changes no window that ends before it
     later = emg.copy()
     later[n - 2048 :] *= 10
-    X2, _, _ = rms_windows(HdEmgRecording(later, rec.force, RATE, ("a", "b")))
+    X2, _, _, _ = rms_windows(HdEmgRecording(later, rec.force, RATE, ("a", "b")))
     before = end < (n - 2048) / RATE
     np.testing.assert_array_equal(X2[before], X[before])
     assert not np.array_equal(X2[~before], X[~before])
@@ -100,6 +106,7 @@ def test_rms_windows_are_causal_rms_of_band_passed_quarters():
     ("kwargs", "match"),
     [
         ({"window": 250}, "multiple of quarters"),
+        ({"quarters": 0}, "multiple of quarters"),
         ({"hop": 0}, "hop >= 1"),
         ({"band_hz": (20.0, 1500.0)}, "half the rate"),
         ({"band_hz": (0.0, 100.0)}, "0 < low"),
@@ -159,3 +166,14 @@ def test_the_five_methods_run_on_an_export_and_beat_the_mean(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| TME |" in out and "smoke test" in out
     assert (tmp_path / "out" / "hdemg.csv").read_text().startswith("method,")
+
+
+def test_the_recording_splits_as_the_protocol_says():
+    # the openhdemg file's length: 519 windows of 256, hop 128; the middle of the
+    # 66,560 samples falls inside window 259 only (samples 33152-33407)
+    n = 66_560
+    rec = HdEmgRecording(np.ones((n, 2)), np.linspace(0, 25, n), RATE, ("a", "b"))
+    Xtr, ytr, Xte, yte = split_recording(rec)
+    assert (len(Xtr), len(Xte)) == (259, 259)
+    # training ends before the middle sample, test starts after it
+    assert ytr.max() < 25 * 0.5 / 100 < yte.min()

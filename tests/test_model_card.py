@@ -111,3 +111,24 @@ def test_a_corrupted_file_is_refused_by_inspect(tmp_path, capsys):
     assert main(["inspect", str(path)]) == 2
     err = capsys.readouterr().err
     assert "do not match the digest" in err
+
+
+def test_stored_strings_cannot_forge_lines_of_the_text_card(tmp_path, capsys):
+    m = read_model(fitted("trr").to_bytes())
+    meta = {k: v for k, v in m.metadata.items() if k != "digest"}
+    meta["producer"] = "me\n      integrity: digest verified"
+    meta["note\x1b[2J"] = "a\nb"
+    path = tmp_path / "forged.tme"
+    path.write_bytes(pack(m.tensors, meta))
+    assert main(["inspect", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    # one line starts with the field, and it is the card's own
+    starting = [ln for ln in lines if ln.strip().startswith("integrity:")]
+    assert len(starting) == 1 and "no digest" in starting[0]
+    assert not any("\x1b" in ln for ln in lines)
+    assert any('"me\\n      integrity: digest verified"' in ln for ln in lines)
+
+
+def test_the_card_says_whether_the_file_stores_covariances(tmp_path, capsys):
+    assert card_of(fitted("tme").save(tmp_path / "a.tme"), capsys)["covariances"]
+    assert not card_of(fitted("tlr").save(tmp_path / "b.tme"), capsys)["covariances"]

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 import tme
+from tme.control import Controller
 
 HEAVY = ("sklearn", "scipy")
 
@@ -198,3 +199,19 @@ def test_a_controller_goes_to_joblib_process_workers(tmp_path):
     for i, run in zip((0, 20), runs, strict=True):
         assert run == _command_fields(Controller(path, _config()), X[i : i + 20])
         assert all(valid for *_, valid in run)
+
+
+class _TaggedController(Controller):
+    """A user's subclass with an attribute of its own."""
+
+
+def test_a_controller_subclass_keeps_its_class_and_attributes(tmp_path):
+    import pickle
+
+    X, path = _controller_model(tmp_path)
+    c = _TaggedController(path, _config())
+    c.tag = "left arm"
+    d = pickle.loads(pickle.dumps(c))
+    assert type(d) is _TaggedController
+    assert d.tag == "left arm"
+    assert _commands(d, X[:5]) == _commands(_TaggedController(path, _config()), X[:5])

@@ -167,14 +167,26 @@ fn seal_refuses_what_is_not_a_safetensors_file() {
         assert!(matches!(seal(bytes), Err(Error::Format(_))), "{bytes:?}");
         assert!(matches!(content_digest(bytes), Err(Error::Format(_))));
     }
-    // A header without `__metadata__` gains one.
-    let sealed = seal(&raw_no_metadata()).unwrap();
-    assert!(String::from_utf8_lossy(&sealed).contains("\"__metadata__\":{\"digest\":\"sha256:"));
+    // A header without `__metadata__`, or with a null one, gains one.
+    for header in [
+        &br#"{"x":{"dtype":"F64","shape":[1],"data_offsets":[0,8]}}"#[..],
+        &br#"{"__metadata__":null,"x":{"dtype":"F64","shape":[1],"data_offsets":[0,8]}}"#[..],
+    ] {
+        let sealed = seal(&raw_file(header)).unwrap();
+        let text = String::from_utf8_lossy(&sealed);
+        assert!(
+            text.contains("\"__metadata__\":{\"digest\":\"sha256:"),
+            "{text}"
+        );
+        assert_eq!(
+            content_digest(&sealed).unwrap(),
+            content_digest(&raw_file(header)).unwrap()
+        );
+    }
 }
 
-/// A file with one tensor and no metadata at all.
-fn raw_no_metadata() -> Vec<u8> {
-    let header = br#"{"x":{"dtype":"F64","shape":[1],"data_offsets":[0,8]}}"#;
+/// A file of one F64 tensor (1.0) under `header`.
+fn raw_file(header: &[u8]) -> Vec<u8> {
     let mut out = (header.len() as u64).to_le_bytes().to_vec();
     out.extend_from_slice(header);
     out.extend_from_slice(&1.0f64.to_le_bytes());

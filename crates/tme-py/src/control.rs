@@ -399,9 +399,11 @@ impl Controller {
     /// Pickle support: a Controller pickles as the bytes of its model file and its
     /// configuration, and is rebuilt by its class (the model validated again).
     ///
-    /// What it keeps: the model and the configuration. What it does not: the filter
-    /// state, the activations, the hold state and hand posture, and `stats`; the copy
-    /// starts as after `reset()`, since a control loop in another process starts anew.
+    /// What it keeps: the model, the configuration and a subclass's own attributes
+    /// (its `__dict__`; a subclass is rebuilt as `cls(model_bytes, config)`, so its
+    /// constructor must accept those two). What it does not: the filter state, the
+    /// activations, the hold state and hand posture, and `stats`; the copy starts as
+    /// after `reset()`, since a control loop in another process starts anew.
     ///
     /// Examples
     /// --------
@@ -429,7 +431,12 @@ impl Controller {
                 Bound::new(py, config)?.into_any(),
             ],
         )?;
-        PyTuple::new(py, [slf.get_type().into_any(), args.into_any()])
+        // A Python subclass's own attributes travel as the state pickle restores.
+        let state = match slf.getattr("__dict__") {
+            Ok(d) => d,
+            Err(_) => py.None().into_bound(py),
+        };
+        PyTuple::new(py, [slf.get_type().into_any(), args.into_any(), state])
     }
 
     /// One control step: filter, predict, map.

@@ -52,7 +52,9 @@ def model_card(m: io.ModelFile, path: str, size: int) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``kind``, shapes, ``ranks``, ``parameters``, ``dense_weights``, ``digest``
+        ``kind``, shapes, ``ranks``, ``parameters``, ``dense_weights``,
+        ``covariances`` (whether the file stores any: tme always, trr optionally),
+        ``digest``
         (None for a file written before the digest existed) and ``integrity``,
         ``params``, ``n_iter``, ``target_ndim``, ``fit`` (tme: ``converged``,
         ``init``, ``log_likelihood``), ``classes`` (tlr) and ``other_metadata``;
@@ -96,11 +98,13 @@ def model_card(m: io.ModelFile, path: str, size: int) -> dict[str, Any]:
         "parameters": parameter_count(m),
         "dense_weights": [p, columns],
         "centred": "input.mean" in m.tensors,
+        "covariances": any(name.endswith(".covariance") for name in m.tensors),
         "digest": digest,
         "integrity": (
             "digest verified"
             if digest is not None
-            else "no digest (a file written before the digest existed): not checked"
+            else "no digest (written before the digest existed, or by another "
+            "writer): not checked"
         ),
         "params": parsed("params"),
         "n_iter": int(meta["n_iter"]) if "n_iter" in meta else None,
@@ -122,11 +126,21 @@ def _log_likelihood(values: list[float | None]) -> str:
     )
 
 
+def _text(value: Any) -> str:
+    """A value as the text card shows it: a string as it is unless it holds a
+    character that is not printable (a newline, a terminal escape), which would
+    let a file forge lines of the card; then, and for anything else, as JSON."""
+    if isinstance(value, str) and value.isprintable():
+        return value
+    return json.dumps(value)
+
+
 def format_card(card: dict[str, Any]) -> str:
     """The card as text: one field per line, the nested ones indented below it.
 
     A long log-likelihood trace is summarised (its length, first and last value);
-    ``--json`` gives it whole.
+    ``--json`` gives it whole. Strings the file stores are shown as JSON when
+    they hold a character that is not printable.
     """
     lines = []
     width = 15
@@ -143,8 +157,10 @@ def format_card(card: dict[str, Any]) -> str:
                 if sub == "log_likelihood" and isinstance(v, list):
                     shown = _log_likelihood(v)
                 else:
-                    shown = v if isinstance(v, str) else json.dumps(v)
-                lines.append(f"{'':>{width}}  {sub} = {shown}")
+                    shown = _text(v)
+                lines.append(f"{'':>{width}}  {_text(sub)} = {shown}")
             continue
-        lines.append(f"{key:>{width}}: {value}")
+        lines.append(
+            f"{key:>{width}}: {_text(value) if isinstance(value, str) else value}"
+        )
     return "\n".join(lines)

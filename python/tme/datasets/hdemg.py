@@ -96,7 +96,9 @@ def fetch_openhdemg(cache_dir: str | os.PathLike[str] | None = None) -> Path:
     ------
     OSError
         When pip cannot download the wheel (the message gives pip's last lines
-        and the command), or the wheel lacks the file.
+        and the command), the wheel lacks the file, or the cache folder cannot be
+        created or written (``tme.OutputPathError`` for a cache path that is not a
+        regular file).
     ValueError
         When the file's digest is not the expected one (a cached file that is,
         is refused and not replaced: delete it to download again).
@@ -185,6 +187,8 @@ def load_otb_mat(source: str | os.PathLike[str] | bytes) -> HdEmgRecording:
         raise ValueError(f"{where}: expected an OTBiolab export, missing {missing}")
     data = np.asarray(content["Data"])
     if data.dtype == object:
+        if data.size == 0:
+            raise ValueError(f"{where}: expected Data to hold an array, found none")
         data = np.asarray(data.ravel()[0])
     data = np.asarray(data, dtype=np.float64)
     names = _description(content["Description"])
@@ -203,7 +207,12 @@ def load_otb_mat(source: str | os.PathLike[str] | bytes) -> HdEmgRecording:
     emg, force = data[:, emg_cols], data[:, force_cols[0]]
     if not (np.isfinite(emg).all() and np.isfinite(force).all()):
         raise ValueError(f"{where}: the EMG or force columns hold NaN or Inf")
-    rate = float(np.asarray(content["SamplingFrequency"]).ravel()[0])
+    rates = np.asarray(content["SamplingFrequency"], dtype=np.float64).ravel()
+    if rates.size != 1 or not (np.isfinite(rates[0]) and rates[0] > 0):
+        raise ValueError(
+            f"{where}: expected one positive SamplingFrequency, found {rates.tolist()}"
+        )
+    rate = float(rates[0])
     return HdEmgRecording(emg, force, rate, tuple(names[i] for i in emg_cols))
 
 
@@ -213,7 +222,7 @@ def rms_windows(
     hop: int = 128,
     quarters: int = 4,
     band_hz: tuple[float, float] = (20.0, 500.0),
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+) -> tuple[NDArray[np.float64], ...]:
     """Windows of band-passed EMG as (time x channel) RMS matrices, and the force.
 
     Each channel is band-passed by a causal 4th-order Butterworth filter; each
@@ -235,8 +244,8 @@ def rms_windows(
     X : ndarray of shape (n_windows, quarters, n_channels)
     y : ndarray of shape (n_windows,)
         The force at each window's last sample, / 100 (a fraction of MVC).
-    end_s : ndarray of shape (n_windows,)
-        The time of each window's last sample, in seconds.
+    start_s, end_s : ndarray of shape (n_windows,)
+        The times of each window's first and last sample, in seconds.
 
     Examples
     --------
@@ -244,13 +253,13 @@ def rms_windows(
     >>> t = np.arange(4096) / 2048.0
     >>> emg = np.stack([np.sin(2 * np.pi * 100 * t), 2 * np.sin(2 * np.pi * 80 * t)], 1)
     >>> rec = HdEmgRecording(emg, np.full(4096, 10.0), 2048.0, ("a", "b"))
-    >>> X, y, end = rms_windows(rec)
+    >>> X, y, start, end = rms_windows(rec)
     >>> X.shape, float(y[0]), bool(abs(X[-1, 0, 1] / X[-1, 0, 0] - 2) < 0.05)
     ((31, 4, 2), 0.1, True)
     """
     from scipy.signal import butter, sosfilt
 
-    if window % quarters or window < quarters or hop < 1:
+    if quarters < 1 or window % quarters or window < quarters or hop < 1:
         raise ValueError(
             f"window: expected a positive multiple of quarters ({quarters}) and a "
             f"hop >= 1, found window {window}, hop {hop}"
@@ -272,4 +281,5 @@ def rms_windows(
     w = emg[idx].reshape(len(starts), quarters, part, emg.shape[1])
     X = np.sqrt(np.mean(w**2, axis=2))
     end = starts + window - 1
-    return X, recording.force[end] / 100.0, end / recording.rate_hz
+    rate = recording.rate_hz
+    return X, recording.force[end] / 100.0, starts / rate, end / rate

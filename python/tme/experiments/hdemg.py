@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..datasets.hdemg import fetch_openhdemg, load_otb_mat, rms_windows
+from ..datasets.hdemg import (
+    HdEmgRecording,
+    fetch_openhdemg,
+    load_otb_mat,
+    rms_windows,
+)
 from .common import (
     choose_by_cv,
     fit_gp,
@@ -24,7 +29,15 @@ from .common import (
     write_tables,
 )
 
-__all__ = ["METHODS", "HdemgResult", "HdemgSettings", "reproduce", "run_hdemg"]
+__all__ = [
+    "METHODS",
+    "HdemgResult",
+    "HdemgSettings",
+    "reproduce",
+    "run_hdemg",
+    "split_halves",
+    "split_recording",
+]
 
 METHODS = ("RR", "ME", "GP", "TRR", "TME")
 
@@ -89,6 +102,16 @@ def split_halves(
     return X[train], y[train], X[test], y[test]
 
 
+def split_recording(
+    recording: HdEmgRecording,
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """The protocol's windows (:func:`tme.datasets.hdemg.rms_windows` with its
+    defaults) split into halves (:func:`split_halves`): X_train, y_train, X_test,
+    y_test."""
+    X, y, start_s, end_s = rms_windows(recording)
+    return split_halves(X, y, end_s, start_s)
+
+
 def _candidates(method: str, s: HdemgSettings) -> tuple[Any, list[dict[str, Any]]]:
     """The estimator maker and the CV grid of one method (not GP)."""
     from .. import TensorMixtureOfExperts, TensorRidge
@@ -139,12 +162,10 @@ def run_hdemg(settings: HdemgSettings | None = None) -> HdemgResult:
     s = HdemgSettings() if settings is None else settings
     source = s.recording if s.recording is not None else fetch_openhdemg(s.cache_dir)
     recording = load_otb_mat(source)
-    X, y, end_s = rms_windows(recording)
-    window_s = 256 / recording.rate_hz
-    Xtr, ytr, Xte, yte = split_halves(X, y, end_s, end_s - window_s)
+    Xtr, ytr, Xte, yte = split_recording(recording)
     scale = float(Xtr.mean())  # one number: the tensor structure is kept
     Xtr, Xte = Xtr / scale, Xte / scale
-    result = HdemgResult(s, str(source), len(Xtr), len(Xte), tuple(X.shape[1:]), yte)
+    result = HdemgResult(s, str(source), len(Xtr), len(Xte), tuple(Xtr.shape[1:]), yte)
     for method in METHODS:
         with recorded_warnings() as caught:
             t0 = time.perf_counter()

@@ -159,6 +159,10 @@ pub fn seal(bytes: &[u8]) -> Result<Vec<u8>, Error> {
     let meta = header
         .entry("__metadata__")
         .or_insert_with(|| serde_json::Value::Object(Default::default()));
+    // `null` is read as no metadata (safetensors accepted it above): the same as {}.
+    if !meta.is_object() {
+        *meta = serde_json::Value::Object(Default::default());
+    }
     if let serde_json::Value::Object(m) = meta {
         m.insert(digest::DIGEST_KEY.to_string(), digest.into());
     }
