@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import tme
-from tme.datasets.tmg import TMGParameters
+from tme.datasets.tmg import MECHANISM_GROUPS, TMGParameters
 from tme.experiments.tmg import TmgSettings
 from tme.experiments.tmg.calibration import (
     REFERENCE,
@@ -80,3 +80,22 @@ def test_a_group_knob_scales_the_reference_strengths_and_keeps_the_shapes():
     assert not p.uses("effort") and p.uses("sensor")
     with pytest.raises(TypeError):
         build_parameters({"no_such_knob": 1.0})
+
+
+def test_the_ablation_switches_each_group_off_in_turn(monkeypatch):
+    import tme.experiments.tmg.calibration as calibration
+
+    seen = []
+
+    def record(p, settings=None, targets=None, n_jobs=None):
+        seen.append(p)
+        return _score({m: with_moments(*t) for m, t in TARGETS.items()}, TARGETS)
+
+    monkeypatch.setattr(calibration, "score_parameters", record)
+    knobs = {g: 1.0 for g in MECHANISM_GROUPS}
+    rows = calibration.ablation(knobs, TINY)
+    assert [r["off"] for r in rows] == [None, *MECHANISM_GROUPS]
+    assert all(seen[0].uses(g) for g in MECHANISM_GROUPS)
+    for group, p in zip(MECHANISM_GROUPS, seen[1:], strict=True):
+        assert not p.uses(group)
+        assert all(p.uses(g) for g in MECHANISM_GROUPS if g != group)

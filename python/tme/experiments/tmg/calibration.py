@@ -31,6 +31,7 @@ __all__ = [
     "TARGETS",
     "TOLERANCE",
     "CalibrationScore",
+    "ablation",
     "build_parameters",
     "calibrate",
     "score_parameters",
@@ -226,6 +227,34 @@ def calibrate(
     return best, history
 
 
+def ablation(
+    knobs: dict[str, float],
+    settings: TmgSettings | None = None,
+    n_jobs: int | None = None,
+    log: Any = None,
+) -> list[dict[str, Any]]:
+    """RR and GP on the set of ``knobs`` with each mechanism group switched off in
+    turn (``TMGParameters.without``), and with none off (first): what each group
+    does to them.
+
+    Returns
+    -------
+    list of dict
+        ``off`` (the group, or None), ``mean``, ``sd``, ``loss``, ``within``.
+    """
+    full = build_parameters(knobs)
+    rows = []
+    for group in (None, *MECHANISM_GROUPS):
+        p = full if group is None else full.without(group)
+        score = score_parameters(p, settings, n_jobs=n_jobs)
+        row = {"off": group, **{k: getattr(score, k) for k in ("mean", "sd")}}
+        row.update(loss=score.loss, within=score.within)
+        rows.append(row)
+        if log is not None:
+            log(json.dumps(row))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.calibration``: search from ``--start`` over
     ``--search`` and write every evaluation as JSON."""
@@ -236,7 +265,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--participants", type=int, default=9)
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the evaluations")
+    parser.add_argument(
+        "--ablate",
+        metavar="SEARCH_JSON",
+        help="instead of searching: the ablation of the best knobs of this file "
+        "(what --out wrote)",
+    )
     args = parser.parse_args(argv)
+    if args.ablate:
+        knobs = json.loads(Path(args.ablate).read_text())["best"]
+        settings = TmgSettings(
+            n_participants=args.participants, methods=CALIBRATION_METHODS
+        )
+        rows = ablation(knobs, settings, n_jobs=args.jobs, log=print)
+        if args.out:
+            text = json.dumps({"knobs": knobs, "ablation": rows}, indent=1)
+            print("wrote", write_atomic(Path(args.out), text.encode()))
+        return 0
     start = {k: float(v) for k, v in json.loads(args.start).items()}
     search = {k: tuple(float(x) for x in v) for k, v in json.loads(args.search).items()}
     settings = TmgSettings(
