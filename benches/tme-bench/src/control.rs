@@ -12,7 +12,7 @@ use tme_core::{Model, Predictor};
 
 use crate::args::{ControlArgs, Source, SynthSpec};
 use crate::measure::{self, Latency};
-use crate::{alloc_count, Run};
+use crate::Run;
 use tme_testkit::Rng;
 
 /// The synthetic model when no `--model` is given: the tactile size.
@@ -296,7 +296,7 @@ pub fn run(args: &ControlArgs, command: Vec<String>) -> Result<ControlResults, S
     let mut worst: Vec<(usize, u64)> = Vec::with_capacity(6);
     let mut hold_steps = [0u64; 3];
 
-    let allocations_before = alloc_count::allocations();
+    let allocations_before = tme_testkit::allocations();
     let start = Instant::now();
     let mut release = start + period;
     for k in 0..steps {
@@ -341,7 +341,7 @@ pub fn run(args: &ControlArgs, command: Vec<String>) -> Result<ControlResults, S
         }
     }
     let elapsed_s = start.elapsed().as_secs_f64();
-    let allocations = alloc_count::allocations() - allocations_before;
+    let allocations = (tme_testkit::allocations() - allocations_before) as u64;
 
     let latency = Latency::from_samples(latency).ok_or("--steps must be at least 1")?;
     let paced = if paced {

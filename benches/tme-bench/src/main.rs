@@ -6,7 +6,6 @@
 //! the control loop instead (`control.rs`), `tme-bench load` the load time of the
 //! largest files the caps allow (`load.rs`). See README.md for what each figure means.
 
-mod alloc_count;
 mod args;
 mod control;
 mod control_report;
@@ -26,7 +25,7 @@ use tme_core::{Model, ModelKind, Parallelism, Predictor};
 use args::{Args, Command, Source};
 
 #[global_allocator]
-static ALLOCATOR: alloc_count::Counting = alloc_count::Counting;
+static ALLOCATOR: tme_testkit::Counting = tme_testkit::Counting;
 use measure::{Latency, Repeated};
 use tme_testkit::Rng;
 

@@ -250,39 +250,19 @@ fn misaligned_and_overlapping_buffers_are_refused() {
     }
 }
 
-fn corpus() -> Vec<(String, Vec<u8>)> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/corpus/malformed");
-    let manifest = std::fs::read_to_string(dir.join("manifest.json")).expect("manifest");
-    let entries: serde_json::Value = serde_json::from_str(&manifest).expect("JSON");
-    let entries = entries.as_array().expect("a list");
-    assert!(
-        entries.len() >= 40,
-        "the corpus has {} files",
-        entries.len()
-    );
-    entries
-        .iter()
-        .map(|e| {
-            let file = e["file"].as_str().expect("file").to_string();
-            let bytes = std::fs::read(dir.join(&file)).expect("corpus file");
-            (file, bytes)
-        })
-        .collect()
-}
-
 #[test]
 fn every_malformed_file_is_a_format_error() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/corpus/malformed");
-    for (file, bytes) in corpus() {
-        let (code, message) = Pred::from_bytes(&bytes).err().expect(&file);
+    for entry in tme_testkit::malformed_corpus() {
+        let (file, bytes) = (&entry.file, &entry.bytes);
+        let (code, message) = Pred::from_bytes(bytes).err().expect(file);
         assert_eq!(code, TME_E_FORMAT, "{file}: {message}");
         assert!(
             message.starts_with("invalid model file"),
             "{file}: {message}"
         );
-        let (code, _) = Pred::load(&dir.join(&file)).err().expect(&file);
+        let (code, _) = Pred::load(&entry.path).err().expect(file);
         assert_eq!(code, TME_E_FORMAT, "{file}");
-        let (code, message) = Ctl::new(&bytes, CONFIG).err().expect(&file);
+        let (code, message) = Ctl::new(bytes, CONFIG).err().expect(file);
         assert_eq!(code, TME_E_FORMAT, "{file}: {message}");
     }
     // A sealed file with its last 64 bytes zeroed: the digest names the change.

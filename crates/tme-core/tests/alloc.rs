@@ -1,63 +1,12 @@
 //! A counting global allocator proves that prediction and the control step allocate
 //! nothing after construction, and that a hostile file cannot make loading allocate much.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use tme_core::control::{CommandMapper, ControlConfig, Controller, LowPass};
 use tme_core::{Kernel, Model, Predictor};
-use tme_testkit::{model_file, Rng, Spec};
-
-/// Wraps the system allocator and counts, per thread (the test harness runs tests on
-/// several threads), the allocations and the bytes live and at peak.
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-    static LIVE: Cell<usize> = const { Cell::new(0) };
-    static PEAK: Cell<usize> = const { Cell::new(0) };
-}
-
-fn on_alloc(size: usize) {
-    // try_with: thread-locals may already be gone while a thread shuts down.
-    let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-    let _ = LIVE.try_with(|l| {
-        let now = l.get() + size;
-        l.set(now);
-        let _ = PEAK.try_with(|p| p.set(p.get().max(now)));
-    });
-}
-
-fn on_dealloc(size: usize) {
-    let _ = LIVE.try_with(|l| l.set(l.get().saturating_sub(size)));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        on_alloc(layout.size());
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        on_alloc(layout.size());
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        on_dealloc(layout.size());
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        on_dealloc(layout.size());
-        on_alloc(new_size);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use tme_testkit::{allocations, model_file, peak_bytes_during, Counting, Rng, Spec};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(Cell::get)
-}
 
 #[test]
 fn the_counter_sees_allocations() {
@@ -126,10 +75,8 @@ fn hostile_dimensions_do_not_allocate_much() {
     let mut f = model_file(&Spec::small_tme());
     f.set_meta("input_shape", "[100000, 100000]");
     let bytes = f.to_bytes();
-    PEAK.with(|p| p.set(LIVE.with(Cell::get)));
-    let start = LIVE.with(Cell::get);
-    assert!(Model::from_bytes(&bytes).is_err());
-    let peak = PEAK.with(Cell::get) - start;
+    let (peak, loaded) = peak_bytes_during(|| Model::from_bytes(&bytes));
+    assert!(loaded.is_err());
     assert!(
         peak < 1 << 20,
         "loading a hostile file peaked at {peak} bytes"
@@ -140,10 +87,7 @@ fn hostile_dimensions_do_not_allocate_much() {
         ..Spec::small_tme()
     };
     let bytes = model_file(&spec).to_bytes();
-    PEAK.with(|p| p.set(LIVE.with(Cell::get)));
-    let start = LIVE.with(Cell::get);
-    let model = Model::from_bytes(&bytes).unwrap();
-    let peak = PEAK.with(Cell::get) - start;
+    let (peak, model) = peak_bytes_during(|| Model::from_bytes(&bytes).unwrap());
     assert!(peak < 1 << 20, "{peak}");
     drop(model);
 }
@@ -163,10 +107,7 @@ fn folding_a_small_last_mode_stays_near_p_values() {
     };
     let bytes = model_file(&spec).to_bytes();
     let p = 256 * 256;
-    PEAK.with(|c| c.set(LIVE.with(Cell::get)));
-    let start = LIVE.with(Cell::get);
-    let model = Model::from_bytes(&bytes).unwrap();
-    let peak = PEAK.with(Cell::get) - start;
+    let (peak, model) = peak_bytes_during(|| Model::from_bytes(&bytes).unwrap());
     // The parsed factors (under 0.3 MB), the folded weights in f64 and f32 with their
     // padding (8 + 8 values per row at most), one dense tensor and the block scratch
     // (P values each): well under 32 P f64 values, against 64 P for a whole K.

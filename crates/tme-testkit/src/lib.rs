@@ -7,7 +7,9 @@
 //!   bytes on every run);
 //! - [`Rng`]: the deterministic random numbers;
 //! - [`random_spd`]: a random symmetric positive definite matrix (a covariance);
-//! - [`Spec`] and [`model_file`]: a valid random model of any kind and size.
+//! - [`Spec`] and [`model_file`]: a valid random model of any kind and size;
+//! - [`Counting`]: a counting global allocator for the allocation tests;
+//! - [`malformed_corpus`]: the malformed-file corpus and its expected errors.
 //!
 //! ```
 //! use tme_testkit::FileSpec;
@@ -22,11 +24,31 @@
 
 #![deny(missing_docs)]
 
+mod alloc;
+mod corpus;
 mod file;
 mod random;
 mod rng;
 
+pub use alloc::{allocations, peak_bytes_during, Counting};
+pub use corpus::{corpus_dir, malformed_corpus, CorpusFile};
 pub use file::{f32_tensor, f64_tensor, FileSpec, Tensor};
 pub use random::{model_file, random_model, random_spd, Spec};
 pub use rng::Rng;
 pub use safetensors::Dtype;
+
+#[cfg(test)]
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_counter_sees_allocations_and_their_peak() {
+        let before = super::allocations();
+        let (peak, v) = super::peak_bytes_during(|| std::hint::black_box(vec![1u8; 4096]));
+        assert!(super::allocations() > before);
+        assert!(peak >= 4096, "{peak}");
+        drop(v);
+    }
+}
