@@ -133,7 +133,7 @@ def part_c(participants: list[int], held_out: str) -> None:
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     worst = 0.0
     for p in participants:
-        _, d, y_test = participant_data(p, TmgSettings())
+        _, d, y_test, _ = participant_data(p, TmgSettings())
         fixed = {}
         for g, e in _PAIRS:
             model = tme.TensorMixtureOfExperts(6, g, e, random_state=0)
@@ -167,7 +167,7 @@ def part_d(participants: list[int], held_out: str) -> None:
     print("| --- | --- | --- | --- |")
     hits = 0
     for p in participants:
-        _, d, _ = participant_data(p, TmgSettings())
+        _, d, _, _ = participant_data(p, TmgSettings())
         model = tme.TensorMixtureOfExperts("auto", 1, 1, max_experts=8, random_state=0)
         seconds = _quiet_fit(
             model, d.X_train, d.Y_train, groups=_held_out_groups(d, held_out)

@@ -120,6 +120,7 @@ def _run_tmg(args: argparse.Namespace) -> None:
             seed=args.seed,
             n_participants=args.participants,
             parameters=args.parameters,
+            split=args.split,
         )
     )
     tmg.reproduce(settings, args.out, args.quiet)
@@ -230,6 +231,14 @@ EXPERIMENTS = (
                 help="simulator parameters to change, as a JSON object, e.g. "
                 "'{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters; "
                 "default: none changed)",
+            ),
+            _option(
+                "--split",
+                choices=("paper", "repetition", "redonned"),
+                default="paper",
+                help="what is trained on and tested: the paper's (plateaus, then "
+                "the transitions), a held-out repetition, or a re-donned session "
+                "(default: paper)",
             ),
             _option(
                 "--quiet",

@@ -23,6 +23,7 @@ from .protocol import (
     cycle_profile,
 )
 from .recording import Recording
+from .redonning import Donning, redon, simulate_redonned
 from .simulate import (
     participant_activation,
     simulate_participant,
@@ -49,6 +50,7 @@ __all__ = [
     "TELEOP_PROTOCOL",
     "TRANSITION_S",
     "Anatomy",
+    "Donning",
     "Protocol",
     "Recording",
     "TMGParameters",
@@ -59,8 +61,10 @@ __all__ = [
     "participant_activation",
     "participant_rng",
     "preprocess",
+    "redon",
     "simulate_participant",
     "simulate_recording",
+    "simulate_redonned",
     "simulate_study",
     "torus_bumps",
     "train_test_split",

@@ -27,6 +27,7 @@ TAGS: dict[str, int] = {
     "spike_count": 33,
     "spike_place": 34,
     "spread": 40,
+    "donning": 50,
 }
 
 

@@ -118,6 +118,17 @@ def table_times(result: TmgResult) -> str:
     return markdown_table(header, rows)
 
 
+_SPLIT_TEXT = {
+    "paper": "train on rest and full activation, test on the transitions",
+    "repetition": "train on rest and full activation of the first "
+    f"{N_REPETITIONS - 1} repetitions, test on every sample of the last (centred "
+    "with the training repetitions' mean)",
+    "redonned": "train on rest and full activation of one session, test on every "
+    "sample of a second session with the bracelet re-donned (centred with the "
+    "first session's mean)",
+}
+
+
 def describe(result: TmgResult) -> str:
     """Settings and notes of a run, as a few markdown lines."""
     s = result.settings
@@ -142,9 +153,8 @@ def describe(result: TmgResult) -> str:
         [
             f"Simulated tactile myography (tme.datasets.tmg, NOT the paper's data): "
             f"{s.n_participants} virtual participants, {s.rate_hz:g} Hz, "
-            f"seed {s.seed}; train on rest and full activation, test "
-            "on the transitions; frames low-passed (1 Hz), centred and divided by "
-            f"their training std.{params}",
+            f"seed {s.seed}; {_SPLIT_TEXT[s.split]}; frames low-passed (1 Hz), "
+            f"centred and divided by their training std.{params}",
             "Reference: the participants' own activation, low-passed like the "
             "frames, is at RMSE "
             f"{_mean_std(np.asarray(result.activation_rmse))} from the "

@@ -11,10 +11,12 @@ from ...datasets.tmg import TMGParameters
 from ...validation import check_int
 from ..common import check_methods
 
-__all__ = ["METHODS", "QUICK", "TmgSettings", "parameters_from_json"]
+__all__ = ["METHODS", "QUICK", "SPLITS", "TmgSettings", "parameters_from_json"]
 
 #: Methods of the comparison, in table order.
 METHODS = ("RR", "ME", "GP", "TRR", "TME")
+#: What is trained on and what is tested (:class:`TmgSettings`, ``split``).
+SPLITS = ("paper", "repetition", "redonned")
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,16 @@ class TmgSettings:
     parameters : TMGParameters, default=TMGParameters()
         Simulator parameters, e.g. to see how the comparison changes on harder
         data.
+    split : {"paper", "repetition", "redonned"}, default="paper"
+        What is trained on and what is tested. ``"paper"``: train on the rest
+        and full-activation samples, test on the transitions, of one recording.
+        ``"repetition"``: train on the rest and full-activation samples of the
+        first repetitions, test on every sample of the last repetition.
+        ``"redonned"``: train on the rest and full-activation samples of one
+        session, test on every sample of a second session with the bracelet
+        taken off and put back (:func:`tme.datasets.tmg.simulate_redonned`). In
+        the last two, the test frames are centred with the mean of every frame
+        of the training part (all phases), as a model in use would see them.
 
     Raises
     ------
@@ -80,6 +92,7 @@ class TmgSettings:
     n_timing: int = 200
     seed: int | None = 0
     parameters: TMGParameters = field(default_factory=TMGParameters)
+    split: str = "paper"
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -91,6 +104,8 @@ class TmgSettings:
         put("max_train_gp", check_int("max_train_gp", self.max_train_gp, 1))
         put("n_timing", check_int("n_timing", self.n_timing, 1))
         put("rate_hz", float(self.rate_hz))
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}; found {self.split!r}")
         grids = {
             "RR": ("rr_alphas", tuple(float(a) for a in self.rr_alphas)),
             "ME": ("me_alphas", tuple(float(a) for a in self.me_alphas)),

@@ -12,12 +12,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...datasets.tmg import (
+    CYCLE_S,
+    MOVEMENTS,
+    N_REPETITIONS,
     OFFLINE_PROTOCOL,
     Recording,
     TMGParameters,
     lowpass,
     participant_activation,
+    preprocess,
     simulate_participant,
+    simulate_redonned,
     train_test_split,
 )
 from ...parallel import iter_tasks
@@ -25,7 +30,14 @@ from ..common import Progress, evenly_spaced, rmse
 from .methods import ParticipantData, cv_groups, fit_method
 from .settings import TmgSettings
 
-__all__ = ["MethodFit", "TmgResult", "activation_rmse", "participant_data", "run_tmg"]
+__all__ = [
+    "MethodFit",
+    "TmgResult",
+    "activation_rmse",
+    "participant_data",
+    "run_tmg",
+    "split_recordings",
+]
 
 
 @dataclass
@@ -118,7 +130,9 @@ class TmgResult:
 
 
 def activation_rmse(
-    recording: Recording, parameters: TMGParameters | None = None
+    recording: Recording,
+    parameters: TMGParameters | None = None,
+    test: NDArray[np.bool_] | None = None,
 ) -> float:
     """RMSE on the test samples (transitions) between the stimulus and the
     participant's own activation, low-passed like the frames.
@@ -134,6 +148,8 @@ def activation_rmse(
         A simulated recording of the offline protocol.
     parameters : TMGParameters, optional
         The simulator parameters it was made with.
+    test : ndarray of bool, optional
+        The test samples; default the transitions.
 
     Returns
     -------
@@ -150,33 +166,83 @@ def activation_rmse(
     act = participant_activation(
         OFFLINE_PROTOCOL, recording.timestamps, recording.rate_hz, parameters
     )
-    test = recording.phase == "transition"
+    test = recording.phase == "transition" if test is None else test
     filtered = lowpass(act, recording.rate_hz)
     return rmse(filtered[test], recording.stimulus[test])
 
 
+def _repetition(recording: Recording) -> NDArray[np.int64]:
+    """The repetition of the offline protocol each sample belongs to."""
+    cycle = np.floor(recording.timestamps / CYCLE_S).astype(np.int64)
+    return np.minimum(cycle // len(MOVEMENTS), N_REPETITIONS - 1)
+
+
+def split_recordings(
+    participant: int, settings: TmgSettings
+) -> tuple[Recording, NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+    """The split of ``settings.split`` for one participant, before scaling.
+
+    Returns
+    -------
+    test_recording : Recording
+        The recording the test samples come from.
+    test : ndarray of bool
+        Its test samples.
+    train : tuple
+        ``(X_train, Y_train, labels, timestamps)`` of the training samples.
+    X_test : ndarray
+        The test frames, preprocessed.
+    """
+    s = settings
+    args = (participant, s.rate_hz, s.seed, s.parameters)
+    if s.split == "redonned":
+        rec, test_rec, _ = simulate_redonned(*args)
+    else:
+        rec = test_rec = simulate_participant(*args)
+    plateau = rec.phase != "transition"
+    if s.split == "paper":
+        Xtr, Ytr, labels, Xte, _ = train_test_split(rec)
+        test = ~plateau
+        return test_rec, test, (Xtr, Ytr, labels, rec.timestamps[plateau]), Xte
+    # The test frames are centred with the training frames' mean: a model in use
+    # has no mean of frames it has not seen.
+    x = preprocess(rec, center=False)
+    if s.split == "repetition":
+        seen = _repetition(rec) < N_REPETITIONS - 1
+        train, test = plateau & seen, ~seen
+        mean = x[seen].mean(axis=0)
+        x_test = x[test] - mean
+    else:
+        train, test = plateau, np.ones(len(test_rec), dtype=bool)
+        mean = x.mean(axis=0)
+        x_test = preprocess(test_rec, center=False) - mean
+    x_train = x[train] - mean
+    data = (x_train, rec.stimulus[train], rec.movement[train], rec.timestamps[train])
+    return test_rec, test, data, x_test
+
+
 def participant_data(
     participant: int, settings: TmgSettings
-) -> tuple[Recording, ParticipantData, NDArray[np.float64]]:
-    """One virtual participant's recording, its training data (scaled, with CV
-    groups) and test targets, as :func:`run_tmg` fits them.
+) -> tuple[Recording, ParticipantData, NDArray[np.float64], NDArray[np.bool_]]:
+    """One virtual participant's test recording, its training data (scaled, with
+    CV groups), the test targets and which samples of the test recording they are,
+    as :func:`run_tmg` fits them (``settings.split`` says which samples).
 
     The inputs are divided by one scalar, the training frames' s.d., so that the
     penalty grids mean the same for every participant (docs/reproduction.md).
+    The CV groups are the repetitions, or the stimulus cycles when the training
+    samples hold fewer repetitions than folds.
     """
     s = settings
-    rec = simulate_participant(
-        participant, rate_hz=s.rate_hz, random_state=s.seed, parameters=s.parameters
-    )
-    Xtr, Ytr, labels, Xte, Yte = train_test_split(rec)
-    stamps = rec.timestamps[rec.phase != "transition"]
+    test_rec, test, (Xtr, Ytr, labels, stamps), Xte = split_recordings(participant, s)
     rows = evenly_spaced(len(Xtr), s.max_train)
     Xtr, Ytr, labels, stamps = Xtr[rows], Ytr[rows], labels[rows], stamps[rows]
+    groups = cv_groups(stamps, s.cv_folds)
+    if len(np.unique(groups)) < s.cv_folds:
+        groups = np.floor(stamps / CYCLE_S).astype(np.int64)
     scale = float(Xtr.std()) or 1.0
-    data = ParticipantData(
-        Xtr / scale, Ytr, labels, cv_groups(stamps, s.cv_folds), Xte / scale
-    )
-    return rec, data, Yte
+    data = ParticipantData(Xtr / scale, Ytr, labels, groups, Xte / scale)
+    return test_rec, data, test_rec.stimulus[test], test
 
 
 class _ParticipantRun(NamedTuple):
@@ -193,7 +259,7 @@ def _run_participant(p: int, s: TmgSettings) -> _ParticipantRun:
     """Every method fitted and tested for participant ``p`` (one task of
     :func:`run_tmg`: a function of its arguments, for joblib's workers)."""
     t_part = time.perf_counter()
-    rec, data, Yte = participant_data(p, s)
+    rec, data, Yte, test = participant_data(p, s)
     fits, preds = [], {}
     for method in s.methods:
         run = fit_method(method, data, s)
@@ -222,7 +288,7 @@ def _run_participant(p: int, s: TmgSettings) -> _ParticipantRun:
         fits,
         Yte,
         preds,
-        activation_rmse(rec, s.parameters),
+        activation_rmse(rec, s.parameters, test),
         time.perf_counter() - t_part,
     )
 
