@@ -672,6 +672,7 @@ def test_study_with_a_python_controller(tmp_path) -> None:
         task_s=25.0,
         max_train=600,
         rr_alphas=(1.0,),
+        tme_ranks=((2, 2),),
     )
     result = teleop.run_teleop(settings, controller_factory=SpecController)
     assert len(result.trials) == 16
@@ -684,6 +685,27 @@ def test_study_with_a_python_controller(tmp_path) -> None:
     assert table.count("\n") == 1 + 4
     assert set(result.traces) == {"TME", "RR"}
     assert result.training[0]["offline_rmse"]["TME"] < 0.5
+
+
+def test_study_runs_time_dependent_mechanisms() -> None:
+    # Drift and coloured noise need the anatomy's clock: each method's session
+    # gets one, and the drift reaches the decoder.
+    def run(parameters: TMGParameters) -> teleop.TeleopResult:
+        settings = teleop.TeleopSettings(
+            n_participants=1,
+            methods=("RR",),
+            tasks=TASKS[:1],
+            task_s=15.0,
+            max_train=600,
+            rr_alphas=(1.0,),
+            parameters=parameters,
+        )
+        return teleop.run_teleop(settings)
+
+    plain = run(TMGParameters())
+    drifting = run(TMGParameters(drift_counts_per_min=200.0, pink_noise_counts=20.0))
+    assert plain.trials[0].steps > 0 and drifting.trials[0].steps > 0
+    assert plain.trials[0].decoding_rmse != drifting.trials[0].decoding_rmse
 
 
 def test_run_teleop_rejects_bad_arguments() -> None:

@@ -131,7 +131,11 @@ def _run_teleop(args: argparse.Namespace) -> None:
 
     settings = teleop.TeleopSettings(
         **_preset(
-            args.quick, teleop.QUICK, seed=args.seed, n_participants=args.participants
+            args.quick,
+            teleop.QUICK,
+            seed=args.seed,
+            n_participants=args.participants,
+            parameters=args.parameters,
         )
     )
     teleop.reproduce(settings, args.out, args.quiet)
@@ -155,6 +159,15 @@ def _simulator_parameters(text: str) -> Any:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
+
+_PARAMETERS = _option(
+    "--parameters",
+    type=_simulator_parameters,
+    metavar="JSON",
+    help="simulator parameters to change, as a JSON object, e.g. "
+    "'{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters; "
+    "default: none changed)",
+)
 
 #: Every experiment subcommand, in the order of ``tme --help``.
 EXPERIMENTS = (
@@ -224,14 +237,7 @@ EXPERIMENTS = (
             _JOBS,
             _SCHEDULER,
             _out("tmg.csv and the figure"),
-            _option(
-                "--parameters",
-                type=_simulator_parameters,
-                metavar="JSON",
-                help="simulator parameters to change, as a JSON object, e.g. "
-                "'{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters; "
-                "default: none changed)",
-            ),
+            _PARAMETERS,
             _option(
                 "--split",
                 choices=("paper", "repetition", "redonned"),
@@ -287,6 +293,7 @@ EXPERIMENTS = (
             _JOBS,
             _SCHEDULER,
             _out("teleop_trials.csv and the figure"),
+            _PARAMETERS,
             _QUIET,
         ),
         _run_teleop,

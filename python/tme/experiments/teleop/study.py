@@ -77,8 +77,9 @@ class TeleopSettings:
         ``spawn_key=(p, 2, i)``, the same for every method. The estimators are
         seeded with ``seed``.
     tasks : tuple of Task, default=TASKS
-    tme_ranks : tuple of (int, int), default=((2, 2),)
-        (gate, expert) ranks tried for TME.
+    tme_ranks : tuple of (int, int), default=((1, 1), (2, 2))
+        (gate, expert) ranks tried for TME, chosen by grouped CV on the
+        training recording only.
     rr_alphas : tuple of float, default=(1e-2, 1e-1, 1, 10, 100)
         Penalties tried for RR (grouped CV when more than one).
     cv_folds : int, default=3
@@ -114,7 +115,7 @@ class TeleopSettings:
     task_s: float = 120.0
     seed: int | None = 0
     tasks: tuple[Task, ...] = TASKS
-    tme_ranks: tuple[tuple[int, int], ...] = ((2, 2),)
+    tme_ranks: tuple[tuple[int, int], ...] = ((1, 1), (2, 2))
     rr_alphas: tuple[float, ...] = (1e-2, 1e-1, 1.0, 10.0, 100.0)
     cv_folds: int = 3
     max_train: int | None = None
@@ -342,10 +343,13 @@ def _run_participant(
     shift_rng = np.random.default_rng(
         np.random.SeedSequence(s.seed, spawn_key=(pid, 1))
     )
-    session = anatomy.shifted(shift_rng.normal(0, p.session_shift, 2))
+    shifted = anatomy.shifted(shift_rng.normal(0, p.session_shift, 2))
     scale = models.scale if models is not None else 1.0
     trials, traces = [], {}
     for method in s.methods:
+        # Each method's tasks are one session: the time-dependent mechanisms
+        # (drift, creep, fatigue) start afresh for it and run through its tasks.
+        session = shifted.with_rate(s.rate_hz)
         for ti, task in enumerate(s.tasks):
             person = ScriptedParticipant(
                 session,
