@@ -61,9 +61,26 @@ def test_rmse_plausible_and_wins_sum(result: tmg.TmgResult) -> None:
         assert mean == pytest.approx(result.rmse(row[0]).mean(), abs=1e-4)
 
 
-def test_tme_beats_linear_ridge(result: tmg.TmgResult) -> None:
-    # Six saturating patterns: the mixture must do better than one linear map.
-    assert result.rmse("TME").mean() < result.rmse("RR").mean()
+def _linear_residual(parameters: TMGParameters) -> float:
+    """RMSE of the best affine map from noise-free frames back to the activations,
+    over random mixtures of the six movements (more mixtures than taxels)."""
+    from tme.datasets.tmg import MOVEMENTS, N_TAXELS, Anatomy
+
+    anatomy = Anatomy.draw(0, random_state=0, parameters=parameters)
+    act = np.random.default_rng(1).uniform(0, 1, (3 * N_TAXELS, len(MOVEMENTS)))
+    frames = anatomy.frames(act).reshape(len(act), -1)
+    design = np.column_stack([frames, np.ones(len(act))])
+    coef, *_ = np.linalg.lstsq(design, act, rcond=None)
+    return float(np.sqrt(np.mean((design @ coef - act) ** 2)))
+
+
+def test_simulator_is_not_linear_in_the_activation() -> None:
+    # What the comparison rests on, as a property of the simulator and not an
+    # ordering of methods: with saturation no affine map of the frames recovers
+    # the activation; without it (and no mechanism on) one does, up to the
+    # 12-bit rounding (half a count against patterns of about 1200 counts).
+    assert _linear_residual(TMGParameters()) > 0.05
+    assert _linear_residual(TMGParameters(saturation=0.0)) < 0.01
 
 
 def test_hyperparameters_from_grids(result: tmg.TmgResult) -> None:
