@@ -708,6 +708,39 @@ def test_study_runs_time_dependent_mechanisms() -> None:
     assert plain.trials[0].decoding_rmse != drifting.trials[0].decoding_rmse
 
 
+def test_study_draws_each_participant_with_the_spread(monkeypatch) -> None:
+    # participant_spread acts in the teleoperation study as in
+    # simulate_participant: one factor per participant, from the mechanisms'
+    # own stream of the participant's seed.
+    from tme.datasets.tmg import mechanism_seed
+    from tme.datasets.tmg.streams import mechanism_rng
+    from tme.experiments.teleop import study
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(anatomy, rng, settings):
+        seen[anatomy.participant] = anatomy.parameters
+        raise Stop
+
+    monkeypatch.setattr(study, "train_models", capture)
+    params = TMGParameters(participant_spread=0.5, drift_counts_per_min=10.0)
+    settings = teleop.TeleopSettings(
+        n_participants=1, methods=("RR",), parameters=params
+    )
+    for pid in (0, 1):
+        with pytest.raises(Stop):
+            study._run_participant(pid, settings, None, None)
+        seq = np.random.SeedSequence(0, spawn_key=(pid,))
+        spread = mechanism_rng(
+            mechanism_seed(np.random.default_rng(seq), pid), "spread"
+        )
+        assert seen[pid] == params.for_participant(spread)
+    assert seen[0] != seen[1] and seen[0] != params
+
+
 def test_run_teleop_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="methods"):
         teleop.TeleopSettings(1, methods=("GP",))
