@@ -112,16 +112,16 @@ def test_repetition_split_holds_out_the_last_repetition():
     s = _settings("repetition")
     rec, test, (_, Ytr, _, stamps), Xte = split_recordings(0, s)
     last = (N_REPETITIONS - 1) * len(MOVEMENTS) * CYCLE_S
-    np.testing.assert_array_equal(test, rec.timestamps >= last)
+    held_out = rec.timestamps >= last
+    np.testing.assert_array_equal(test, held_out & (rec.phase == "transition"))
     assert stamps.max() < last and len(Xte) == int(test.sum())
-    # training samples are plateaus (stimulus 0 or 1), the test has transitions
+    # training samples are plateaus (stimulus 0 or 1)
     assert set(np.unique(Ytr)) == {0.0, 1.0}
-    assert np.any((rec.stimulus[test] > 0) & (rec.stimulus[test] < 1))
     # the test part is centred with the training repetitions' mean only
     x = preprocess(rec, center=False).reshape(len(rec), -1)
     seen = rec.timestamps < last
     np.testing.assert_allclose(
-        Xte.reshape(len(Xte), -1), x[~seen] - x[seen].mean(axis=0)
+        Xte.reshape(len(Xte), -1), x[test] - x[seen].mean(axis=0)
     )
     _, data, _, _ = participant_data(0, s)
     # two training repetitions cannot make three grouped folds: cycles are used
@@ -132,9 +132,10 @@ def test_redonned_split_trains_on_one_session_and_tests_on_the_other():
     s = _settings("redonned")
     test_rec, test, (Xtr, *_), Xte = split_recordings(0, s)
     first, second, _ = simulate_redonned(0, RATE, s.seed, s.parameters)
-    assert test_rec == second and bool(test.all())
+    assert test_rec == second
+    np.testing.assert_array_equal(test, second.phase == "transition")
     assert len(Xtr) == int((first.phase != "transition").sum())
     # centred with the first session's mean, not with the test session's own
     x1 = preprocess(first, center=False).reshape(len(first), -1)
     x2 = preprocess(second, center=False).reshape(len(second), -1)
-    np.testing.assert_allclose(Xte.reshape(len(Xte), -1), x2 - x1.mean(axis=0))
+    np.testing.assert_allclose(Xte.reshape(len(Xte), -1), x2[test] - x1.mean(axis=0))

@@ -242,9 +242,9 @@ EXPERIMENTS = (
                 "--split",
                 choices=("paper", "repetition", "redonned"),
                 default="paper",
-                help="what is trained on and tested: the paper's (plateaus, then "
-                "the transitions), a held-out repetition, or a re-donned session "
-                "(default: paper)",
+                help="where the training plateaus and the test transitions come "
+                "from: one recording (the paper's), a held-out repetition, or a "
+                "re-donned session (default: paper)",
             ),
             _option(
                 "--quiet",

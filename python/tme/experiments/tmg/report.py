@@ -121,11 +121,11 @@ def table_times(result: TmgResult) -> str:
 _SPLIT_TEXT = {
     "paper": "train on rest and full activation, test on the transitions",
     "repetition": "train on rest and full activation of the first "
-    f"{N_REPETITIONS - 1} repetitions, test on every sample of the last (centred "
-    "with the training repetitions' mean)",
-    "redonned": "train on rest and full activation of one session, test on every "
-    "sample of a second session with the bracelet re-donned (centred with the "
-    "first session's mean)",
+    f"{N_REPETITIONS - 1} repetitions, test on the transitions of the last "
+    "(centred with the training repetitions' mean)",
+    "redonned": "train on rest and full activation of one session, test on the "
+    "transitions of a second session with the bracelet re-donned (centred with "
+    "the first session's mean)",
 }
 
 

@@ -54,15 +54,15 @@ class TmgSettings:
         Simulator parameters, e.g. to see how the comparison changes on harder
         data.
     split : {"paper", "repetition", "redonned"}, default="paper"
-        What is trained on and what is tested. ``"paper"``: train on the rest
-        and full-activation samples, test on the transitions, of one recording.
-        ``"repetition"``: train on the rest and full-activation samples of the
-        first repetitions, test on every sample of the last repetition.
-        ``"redonned"``: train on the rest and full-activation samples of one
-        session, test on every sample of a second session with the bracelet
-        taken off and put back (:func:`tme.datasets.tmg.simulate_redonned`). In
-        the last two, the test frames are centred with the mean of every frame
-        of the training part (all phases), as a model in use would see them.
+        Where the training and the test samples come from; training samples are
+        always rest and full activation, test samples always transitions.
+        ``"paper"``: both from every repetition of one recording.
+        ``"repetition"``: training from the first repetitions, test from the
+        last. ``"redonned"``: training from one session, test from a second
+        session with the bracelet taken off and put back
+        (:func:`tme.datasets.tmg.simulate_redonned`). In the last two, the test
+        frames are centred with the mean of every frame of the training part
+        (all phases), as a model in use would see them.
 
     Raises
     ------

@@ -209,13 +209,13 @@ def split_recordings(
     x = preprocess(rec, center=False)
     if s.split == "repetition":
         seen = _repetition(rec) < N_REPETITIONS - 1
-        train, test = plateau & seen, ~seen
+        train, test = plateau & seen, ~plateau & ~seen
         mean = x[seen].mean(axis=0)
         x_test = x[test] - mean
     else:
-        train, test = plateau, np.ones(len(test_rec), dtype=bool)
+        train, test = plateau, test_rec.phase == "transition"
         mean = x.mean(axis=0)
-        x_test = preprocess(test_rec, center=False) - mean
+        x_test = preprocess(test_rec, center=False)[test] - mean
     x_train = x[train] - mean
     data = (x_train, rec.stimulus[train], rec.movement[train], rec.timestamps[train])
     return test_rec, test, data, x_test
