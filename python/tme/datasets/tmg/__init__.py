@@ -23,7 +23,13 @@ from .protocol import (
     cycle_profile,
 )
 from .recording import Recording
-from .redonning import Donning, redon, simulate_redonned
+from .redonning import (
+    CALIBRATION_PROTOCOL,
+    Donning,
+    redon,
+    simulate_calibration,
+    simulate_redonned,
+)
 from .simulate import (
     participant_activation,
     simulate_participant,
@@ -35,6 +41,7 @@ from .streams import mechanism_seed
 __all__ = [
     "ACTIVATION_S",
     "ADC_MAX",
+    "CALIBRATION_PROTOCOL",
     "CYCLE_S",
     "MECHANISM_GROUPS",
     "MOVEMENTS",
@@ -62,6 +69,7 @@ __all__ = [
     "participant_rng",
     "preprocess",
     "redon",
+    "simulate_calibration",
     "simulate_participant",
     "simulate_recording",
     "simulate_redonned",

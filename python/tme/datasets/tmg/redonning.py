@@ -12,17 +12,30 @@ import numpy as np
 from ..seeding import participant_rng
 from .anatomy import Anatomy
 from .bracelet import N_ALONG, N_AROUND
+from .movements import MOVEMENTS
 from .parameters import TMGParameters
 from .protocol import OFFLINE_PROTOCOL, Protocol
 from .recording import Recording
 from .simulate import simulate_participant, simulate_recording
 from .streams import mechanism_rng, mechanism_seed
 
-__all__ = ["Donning", "redon", "simulate_redonned"]
+__all__ = [
+    "CALIBRATION_PROTOCOL",
+    "Donning",
+    "redon",
+    "simulate_calibration",
+    "simulate_redonned",
+]
 
-# Spawn key of the second session's recording stream: (participant, _SESSION);
-# the teleoperation study keys (participant, 1) and (participant, 2, task).
+# Spawn keys of the second session's recording streams: (participant, _SESSION) and
+# (participant, _CALIBRATION); the teleoperation study keys (participant, 1) and
+# (participant, 2, task).
 _SESSION = 3
+_CALIBRATION = 4
+
+#: A short recording after the re-donning, for recalibration: one contraction of
+#: each of the six movements (0.2 s ramps, 0.9 s held, 0.35 s at rest), 9.9 s.
+CALIBRATION_PROTOCOL = Protocol(MOVEMENTS, 0.2, 0.9, 0.35, n_repetitions=1)
 
 
 class Donning(NamedTuple):
@@ -151,22 +164,62 @@ def simulate_redonned(
     (True, False)
     """
     protocol = OFFLINE_PROTOCOL if protocol is None else protocol
-    first = simulate_participant(
-        participant, rate_hz, random_state, parameters, protocol
-    )
-    # The anatomy is drawn again from the same stream: the same forearm.
+    args = (participant, rate_hz, random_state, parameters, protocol)
+    first = simulate_participant(*args)
+    anatomy, root = _forearm(participant, random_state, parameters, protocol.movements)
+    if donning is None:
+        donning = Donning.draw(
+            mechanism_rng(root, "donning"), shift_sd, tilt_sd, pressure_sd
+        )
+    session = _stream(root, participant, _SESSION)
+    second = simulate_recording(redon(anatomy, donning), protocol, rate_hz, session)
+    return first, second, donning
+
+
+def simulate_calibration(
+    participant: int,
+    donning: Donning,
+    rate_hz: float = 20.0,
+    random_state: Any = None,
+    parameters: TMGParameters | None = None,
+    protocol: Protocol = CALIBRATION_PROTOCOL,
+) -> Recording:
+    """A short recording of the re-donned bracelet (the second session of
+    :func:`simulate_redonned` with the same arguments and ``donning``), for
+    recalibration: :data:`CALIBRATION_PROTOCOL` by default, from its own stream.
+
+    Examples
+    --------
+    >>> from tme.datasets.tmg.redonning import simulate_calibration, simulate_redonned
+    >>> _, _, how = simulate_redonned(0, rate_hz=5.0, random_state=0)
+    >>> rec = simulate_calibration(0, how, rate_hz=20.0, random_state=0)
+    >>> round(len(rec) / rec.rate_hz, 1), rec.stimulus.shape[1]
+    (9.9, 6)
+    """
+    anatomy, root = _forearm(participant, random_state, parameters, protocol.movements)
+    stream = _stream(root, participant, _CALIBRATION)
+    return simulate_recording(redon(anatomy, donning), protocol, rate_hz, stream)
+
+
+def _forearm(
+    participant: int,
+    random_state: Any,
+    parameters: TMGParameters | None,
+    movements: tuple[str, ...],
+) -> tuple[Anatomy, np.random.SeedSequence]:
+    """The participant's anatomy drawn again as :func:`simulate_participant` draws
+    it (the same forearm), and the root of its mechanisms' streams."""
     rng = participant_rng(random_state, participant)
     root = mechanism_seed(rng, participant)
     p = parameters
     if p is not None and p.participant_spread > 0:
         p = p.for_participant(mechanism_rng(root, "spread"))
-    anatomy = Anatomy.draw(participant, rng, p, protocol.movements)
-    if donning is None:
-        donning = Donning.draw(
-            mechanism_rng(root, "donning"), shift_sd, tilt_sd, pressure_sd
-        )
-    session = np.random.default_rng(
-        np.random.SeedSequence(root.entropy, spawn_key=(participant, _SESSION))
+    return Anatomy.draw(participant, rng, p, movements), root
+
+
+def _stream(
+    root: np.random.SeedSequence, participant: int, key: int
+) -> np.random.Generator:
+    return np.random.default_rng(
+        np.random.SeedSequence(root.entropy, spawn_key=(participant, key))
     )
-    second = simulate_recording(redon(anatomy, donning), protocol, rate_hz, session)
-    return first, second, donning
