@@ -60,7 +60,8 @@ def models(data):
     mix = tme.TensorMixtureOfExperts(
         2, gate_rank=1, expert_rank=2, init="labels", max_iter=5, random_state=0
     ).fit(X, Y, init_labels=labels)
-    return {"trr": trr, "tme": mix}
+    rr = tme.TensorRidge(alpha=1e-2).fit(X.reshape(len(X), -1), Y)
+    return {"trr": trr, "tme": mix, "rr": rr}
 
 
 @pytest.mark.parametrize("kind", ["trr", "tme"])
@@ -86,7 +87,7 @@ def test_adapted_model_reads_moved_frames_as_the_old_read_mapped_ones(
         atol=1e-10,
     )
     assert json.loads(adapted.metadata["recalibration"])["around"] == -1.3
-    np.testing.assert_array_equal(adapted.tensors["input.mean"], mean)
+    np.testing.assert_array_equal(adapted.tensors["input.mean"].reshape(8, 40), mean)
 
 
 def _linear_bracelet(shift=(0.0, 0.0)):
@@ -156,6 +157,12 @@ def test_bad_inputs_are_refused(models, data):
     )
     with pytest.raises(ValueError, match="two modes"):
         estimate_shift(cube, X, Y)
+    with pytest.raises(ValueError, match="give frame_shape"):
+        estimate_shift(models["rr"], X, Y)
+    with pytest.raises(ValueError, match="does not hold the model's 320 inputs"):
+        estimate_shift(models["rr"], X, Y, frame_shape=(8, 41))
+    with pytest.raises(ValueError, match="differs from the model's input shape"):
+        estimate_shift(trr, X, Y, frame_shape=(40, 8))
     wrong = Recalibration(0.0, 0.0, [0.0], 0.0, 0.0, 1)
     with pytest.raises(ValueError, match="2 values, one per output"):
         shifted_model_bytes(trr, wrong)

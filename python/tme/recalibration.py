@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -144,32 +144,61 @@ def _rmse(a: NDArray, b: NDArray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
-def _as_model(model: Any) -> tuple[ModelFile, Any]:
-    """The model file and the estimator of ``model`` (an estimator, bytes or a
-    path)."""
-    if hasattr(model, "to_bytes"):
-        m = read_model(model.to_bytes())
-    else:
-        m = read_model(model)
+class _Model(NamedTuple):
+    """A model to recalibrate: its file, its estimator and the frame it reads."""
+
+    file: ModelFile
+    estimator: Any
+    frame: tuple[int, int]
+
+    def predict(self, frames: NDArray) -> NDArray:
+        x = (
+            frames
+            if len(self.file.input_shape) == 2
+            else frames.reshape(len(frames), -1)
+        )
+        return self.estimator.predict(x).reshape(len(frames), -1)
+
+
+def _as_model(model: Any, frame_shape: tuple[int, int] | None = None) -> _Model:
+    """``model`` (an estimator, bytes or a path) with the frame it reads: its input
+    shape, or ``frame_shape`` for a model of flattened frames."""
+    m = read_model(model.to_bytes() if hasattr(model, "to_bytes") else model)
     if m.kind not in KINDS:
         raise ValueError(
             f"recalibration adapts regressors, model kinds {KINDS}; found {m.kind!r}"
         )
-    if len(m.input_shape) != 2:
+    if len(m.input_shape) == 2:
+        frame = (int(m.input_shape[0]), int(m.input_shape[1]))
+        if frame_shape is not None and tuple(frame_shape) != frame:
+            raise ValueError(
+                f"frame_shape {tuple(frame_shape)} differs from the model's input "
+                f"shape {m.input_shape}"
+            )
+    elif len(m.input_shape) == 1 and frame_shape is not None:
+        frame = (int(frame_shape[0]), int(frame_shape[1]))
+        if frame[0] * frame[1] != m.input_shape[0]:
+            raise ValueError(
+                f"frame_shape {frame} does not hold the model's "
+                f"{m.input_shape[0]} inputs"
+            )
+    else:
         raise ValueError(
             "recalibration needs frames of two modes (rows along the forearm, "
-            f"columns around it); the model's input shape is {m.input_shape}"
+            f"columns around it); the model's input shape is {m.input_shape} (for "
+            "a model of flattened frames, give frame_shape)"
         )
-    return m, from_model_file(m)
+    return _Model(m, from_model_file(m), frame)
 
 
 def _check_data(
-    m: ModelFile, frames: ArrayLike, targets: ArrayLike, rest: ArrayLike | None
+    model: _Model, frames: ArrayLike, targets: ArrayLike, rest: ArrayLike | None
 ) -> tuple[NDArray, NDArray, NDArray]:
+    m = model.file
     x = _array("frames", frames)
-    if x.ndim != 3 or tuple(x.shape[1:]) != m.input_shape:
+    if x.ndim != 3 or tuple(x.shape[1:]) != model.frame:
         raise ValueError(
-            f"frames must have shape (n, {m.input_shape[0]}, {m.input_shape[1]}); "
+            f"frames must have shape (n, {model.frame[0]}, {model.frame[1]}); "
             f"found {x.shape}"
         )
     y = _array("targets", targets)
@@ -202,6 +231,7 @@ def estimate_shift(
     max_around: float = 4.0,
     step: float = 0.25,
     fine_step: float = 0.05,
+    frame_shape: tuple[int, int] | None = None,
 ) -> Recalibration:
     """How far the sensor moved, from a short recording with known targets.
 
@@ -226,13 +256,16 @@ def estimate_shift(
         target is 0.
     max_along, max_around, step, fine_step : float
         The grids.
+    frame_shape : (int, int), optional
+        The frame of a model of flattened frames (e.g. ridge regression on the
+        320 values of an 8 x 40 frame, in C order).
 
     Returns
     -------
     Recalibration
     """
-    m, est = _as_model(model)
-    x, y, at_rest = _check_data(m, frames, targets, rest)
+    model_ = _as_model(model, frame_shape)
+    x, y, at_rest = _check_data(model_, frames, targets, rest)
     for name, value in (
         ("max_along", max_along),
         ("max_around", max_around),
@@ -245,7 +278,7 @@ def estimate_shift(
         raise ValueError(f"step and fine_step must be > 0; found {step}, {fine_step}")
 
     def score(along: float, around: float) -> tuple[float, NDArray]:
-        p = est.predict(map_frames(x, along, around)).reshape(len(x), -1)
+        p = model_.predict(map_frames(x, along, around))
         offset = (
             (y - p)[at_rest].mean(axis=0) if at_rest.any() else np.zeros(y.shape[1])
         )
@@ -272,19 +305,34 @@ def estimate_shift(
             if err < best[0]:
                 best = (err, along, around, off)
     err, along, around, offset = best
-    before = _rmse(est.predict(x).reshape(len(x), -1), y)
+    before = _rmse(model_.predict(x), y)
     return Recalibration(
         float(along), float(around), [float(v) for v in offset], before, err, len(x)
     )
 
 
 def _apply(factors: list[NDArray], x: NDArray) -> NDArray:
-    """``W_c . x`` for every channel ``c`` of a group of 2-mode CP tensors."""
+    """``W_c . x`` for every channel ``c`` of a group of CP tensors (two modes, or
+    one mode of flattened frames)."""
+    if len(factors) == 1:
+        return np.einsum("crp,p->c", factors[0], x.ravel())
     return np.einsum("cri,ij,crj->c", factors[0], x, factors[1])
 
 
+def _mapped(factors: list[NDArray], a: NDArray, b: NDArray) -> list[NDArray]:
+    """The factors of the weights seen through ``x_old = a x_new b^T``."""
+    if len(factors) == 1:  # flattened frames: the dense weights, mapped
+        f = factors[0]
+        w = f.reshape(*f.shape[:2], a.shape[0], b.shape[0])
+        return [np.einsum("crij,ia,jb->crab", w, a, b).reshape(f.shape)]
+    return [factors[0] @ a, factors[1] @ b]
+
+
 def shifted_model_bytes(
-    model: Any, recalibration: Recalibration, mean: ArrayLike | None = None
+    model: Any,
+    recalibration: Recalibration,
+    mean: ArrayLike | None = None,
+    frame_shape: tuple[int, int] | None = None,
 ) -> bytes:
     """The model file that reads frames of the moved sensor as ``model`` read the
     old ones, with ``recalibration.offset`` added to its outputs.
@@ -293,9 +341,11 @@ def shifted_model_bytes(
     ----------
     model : estimator, bytes or path
     recalibration : Recalibration
-    mean : array of the input shape, optional
+    mean : array of the frame's shape, optional
         The new file's centring tensor (the biases absorb the change exactly);
         default: the old file's.
+    frame_shape : (int, int), optional
+        As in :func:`estimate_shift`.
 
     Returns
     -------
@@ -303,14 +353,13 @@ def shifted_model_bytes(
         A model file of the same kind, ranks and size; its metadata key
         ``recalibration`` records the move (JSON).
     """
-    m, _ = _as_model(model)
-    a, b = _matrices(m.input_shape, recalibration.along, recalibration.around)
-    old_mean = m.input_mean
+    model_ = _as_model(model, frame_shape)
+    m = model_.file
+    a, b = _matrices(model_.frame, recalibration.along, recalibration.around)
+    old_mean = m.input_mean.reshape(model_.frame)
     new_mean = old_mean if mean is None else _array("mean", mean)
-    if new_mean.shape != m.input_shape:
-        raise ValueError(
-            f"mean must have shape {m.input_shape}; found {new_mean.shape}"
-        )
+    if new_mean.shape != model_.frame:
+        raise ValueError(f"mean must have shape {model_.frame}; found {new_mean.shape}")
     offset = np.asarray(recalibration.offset, dtype=np.float64)
     if offset.shape != (m.n_outputs,):
         raise ValueError(
@@ -323,14 +372,15 @@ def shifted_model_bytes(
         groups.append("gate")
     for prefix in groups:
         old = m.factors(prefix)
-        new = [old[0] @ a, old[1] @ b]
+        new = _mapped(old, a, b)
         # W'.(x_new - mean') + bias' = W.(x_old - mean) + bias, x_old = a x_new b^T
         bias = tensors[f"{prefix}.bias"] - _apply(old, old_mean) + _apply(new, new_mean)
         if prefix != "gate":
             bias = bias + offset  # the gate's weights sum to 1: every expert moves
         tensors[f"{prefix}.bias"] = bias
-        tensors[f"{prefix}.factor.0"], tensors[f"{prefix}.factor.1"] = new
-    tensors["input.mean"] = new_mean
+        for d, factor in enumerate(new):
+            tensors[f"{prefix}.factor.{d}"] = factor
+    tensors["input.mean"] = new_mean.reshape(m.input_shape)
     metadata = dict(m.metadata)
     metadata["recalibration"] = json.dumps(asdict(recalibration), allow_nan=False)
     data = model_bytes(tensors, metadata)
@@ -343,13 +393,14 @@ def recalibrate(
     frames: ArrayLike,
     targets: ArrayLike,
     rest: ArrayLike | None = None,
+    frame_shape: tuple[int, int] | None = None,
     **grid: float,
 ) -> tuple[bytes, Recalibration]:
     """Estimate the sensor's move from a short recording and adapt the model.
 
     Parameters
     ----------
-    model, frames, targets, rest
+    model, frames, targets, rest, frame_shape
         As in :func:`estimate_shift`.
     **grid
         ``max_along``, ``max_around``, ``step``, ``fine_step`` of
@@ -379,7 +430,6 @@ def recalibrate(
     >>> bool(np.allclose(adapted.predict(moved), model.predict(X)))
     True
     """
-    m, _ = _as_model(model)
-    x, _, _ = _check_data(m, frames, targets, rest)
-    found = estimate_shift(model, x, targets, rest, **grid)
-    return shifted_model_bytes(model, found, x.mean(axis=0)), found
+    x, _, _ = _check_data(_as_model(model, frame_shape), frames, targets, rest)
+    found = estimate_shift(model, x, targets, rest, frame_shape=frame_shape, **grid)
+    return shifted_model_bytes(model, found, x.mean(axis=0), frame_shape), found
