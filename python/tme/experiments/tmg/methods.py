@@ -15,7 +15,14 @@ from ...datasets.tmg import CYCLE_S, MOVEMENTS, N_REPETITIONS
 from ..common import choose_by_cv, fit_gp, recorded_warnings
 from .settings import TmgSettings
 
-__all__ = ["MethodRun", "ParticipantData", "cv_groups", "fit_method"]
+__all__ = [
+    "FittedMethod",
+    "MethodRun",
+    "ParticipantData",
+    "cv_groups",
+    "fit_estimator",
+    "fit_method",
+]
 
 
 class ParticipantData(NamedTuple):
@@ -80,16 +87,26 @@ def _time_predictor(predictor: Any, X: NDArray) -> tuple[float, NDArray]:
     return 1000.0 * (clock() - t0) / len(X), out
 
 
-def fit_method(method: str, data: ParticipantData, settings: TmgSettings) -> MethodRun:
-    """Fit one method on ``data``, choosing its hyperparameters, and time it.
+class FittedMethod(NamedTuple):
+    """One method fitted by :func:`fit_estimator`, its hyperparameters chosen."""
 
-    TRR and TME are timed through the Rust Predictor (``est.to_predictor()``) over
-    the whole test stream; RR, ME and GP with their own ``predict`` on one sample
-    at a time over the first ``settings.n_timing`` test samples.
-    """
-    Xtr, Ytr, labels, groups, Xte = data
+    estimator: Any
+    hyperparameters: dict[str, Any]
+    cv: str
+    n_train_used: int
+    warnings: tuple[str, ...]
+    train_time: float
+
+
+def fit_estimator(
+    method: str, data: ParticipantData, settings: TmgSettings
+) -> FittedMethod:
+    """Fit one method on ``data``'s training samples, its hyperparameters chosen
+    by grouped CV (GP: by the marginal likelihood, on a subset). RR, ME and GP are
+    fitted on the flattened frames, TRR and TME on the (8, 40) frames."""
+    Xtr, Ytr, labels, groups, _ = data
     n = len(Xtr)
-    flat_tr, flat_te = Xtr.reshape(n, -1), Xte.reshape(len(Xte), -1)
+    flat_tr = Xtr.reshape(n, -1)
     k = len(MOVEMENTS)
     seed = settings.seed
     used = n
@@ -155,6 +172,20 @@ def fit_method(method: str, data: ParticipantData, settings: TmgSettings) -> Met
                 {"init_labels": labels},
             )
         train_time = time.perf_counter() - t0
+    return FittedMethod(est, params, cv, used, tuple(caught), train_time)
+
+
+def fit_method(method: str, data: ParticipantData, settings: TmgSettings) -> MethodRun:
+    """Fit one method on ``data``, choosing its hyperparameters
+    (:func:`fit_estimator`), and time it.
+
+    TRR and TME are timed through the Rust Predictor (``est.to_predictor()``) over
+    the whole test stream; RR, ME and GP with their own ``predict`` on one sample
+    at a time over the first ``settings.n_timing`` test samples.
+    """
+    fitted = fit_estimator(method, data, settings)
+    est, Xte = fitted.estimator, data.X_test
+    flat_te = Xte.reshape(len(Xte), -1)
     if method in ("TRR", "TME"):
         ms, pred = _time_predictor(est.to_predictor(), Xte)
         predictor_error = float(np.abs(pred - est.predict(Xte)).max())
@@ -165,13 +196,13 @@ def fit_method(method: str, data: ParticipantData, settings: TmgSettings) -> Met
         predictor_error = 0.0
         with_predictor = False
     return MethodRun(
-        hyperparameters=params,
+        hyperparameters=fitted.hyperparameters,
         predictions=pred,
         test_time_ms=ms,
         timed_with_predictor=with_predictor,
-        n_train_used=used,
-        cv=cv,
-        warnings=tuple(caught),
+        n_train_used=fitted.n_train_used,
+        cv=fitted.cv,
+        warnings=fitted.warnings,
         predictor_error=predictor_error,
-        train_time=train_time,
+        train_time=fitted.train_time,
     )

@@ -1,0 +1,176 @@
+"""Recalibration on re-donned sessions: each method trained on one session and
+tested on the transitions of the same session, of a second session with the
+bracelet re-donned as it is, and of that session after recalibration from its
+9.9 s calibration recording (docs/adaptation.md).
+
+Run ``python -m tme.experiments.tmg.adaptation --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...datasets.tmg import (
+    N_ALONG,
+    N_AROUND,
+    preprocess,
+    simulate_calibration,
+    simulate_redonned,
+)
+from ...files import write_atomic
+from ...io import read_model
+from ...loading import from_model_file
+from ...parallel import iter_tasks
+from ...recalibration import recalibrate
+from ..common import rmse
+from .methods import ParticipantData, cv_groups, fit_estimator
+from .settings import TmgSettings
+
+__all__ = ["ADAPTED_METHODS", "adaptation_table", "run_adaptation"]
+
+#: Methods whose models recalibration adapts.
+ADAPTED_METHODS = ("RR", "TME")
+_FRAME = (N_ALONG, N_AROUND)
+
+
+def _inputs(method: str, frames: NDArray) -> NDArray:
+    return frames.reshape(len(frames), -1) if method == "RR" else frames
+
+
+def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]:
+    """Every method of ``methods`` for participant ``p`` (one joblib task)."""
+    first, second, donning = simulate_redonned(p, s.rate_hz, s.seed, s.parameters)
+    cal = simulate_calibration(p, donning, s.rate_hz, s.seed, s.parameters)
+    x1 = preprocess(first, center=False)
+    mean = x1.mean(axis=0)  # a model in use centres with what it was trained on
+    plateau = first.phase != "transition"
+    centred = x1[plateau] - mean
+    scale = float(centred.std()) or 1.0
+    stamps = first.timestamps[plateau]
+    data = ParticipantData(
+        centred / scale,
+        first.stimulus[plateau],
+        first.movement[plateau],
+        cv_groups(stamps, s.cv_folds),
+        (x1[~plateau] - mean) / scale,
+    )
+    t2 = second.phase == "transition"
+    x2 = (preprocess(second, center=False)[t2] - mean) / scale
+    y2 = second.stimulus[t2]
+    x_cal = (preprocess(cal, center=False) - mean) / scale
+    rows = []
+    for method in methods:
+        fitted = fit_estimator(method, data, s)
+        est = fitted.estimator
+        frame = _FRAME if method == "RR" else None
+        adapted_bytes, found = recalibrate(est, x_cal, cal.stimulus, frame_shape=frame)
+        adapted = from_model_file(read_model(adapted_bytes))
+        rows.append(
+            {
+                "participant": p,
+                "method": method,
+                "same_session": rmse(
+                    est.predict(_inputs(method, data.X_test)), first.stimulus[~plateau]
+                ),
+                "redonned": rmse(est.predict(_inputs(method, x2)), y2),
+                "recalibrated": rmse(adapted.predict(_inputs(method, x2)), y2),
+                "donning": donning._asdict(),
+                "found": asdict(found),
+                "hyperparameters": fitted.hyperparameters,
+            }
+        )
+    return rows
+
+
+def run_adaptation(
+    settings: TmgSettings | None = None,
+    methods: tuple[str, ...] = ADAPTED_METHODS,
+    n_jobs: int | None = None,
+) -> list[dict[str, Any]]:
+    """Every method of ``methods`` on every participant of ``settings``.
+
+    Parameters
+    ----------
+    settings : TmgSettings, optional
+        Participants, rate, seed, simulator parameters and the CV grids (its
+        ``split`` and ``methods`` are not used). Default ``TmgSettings()``.
+    methods : tuple of str
+        Any of :data:`ADAPTED_METHODS`.
+    n_jobs : int, optional
+        Participants at once (:mod:`tme.parallel`).
+
+    Returns
+    -------
+    list of dict
+        Per participant and method: the test RMSE on the transitions of the same
+        session, of the re-donned session and of the re-donned session after
+        recalibration; the donning; what recalibration found; the chosen
+        hyperparameters.
+    """
+    s = TmgSettings() if settings is None else settings
+    unknown = [m for m in methods if m not in ADAPTED_METHODS]
+    if unknown or not methods:
+        raise ValueError(f"methods must be among {ADAPTED_METHODS}; found {methods}")
+    tasks = [(p, s, tuple(methods)) for p in range(s.n_participants)]
+    return [row for rows in iter_tasks(_participant, tasks, n_jobs) for row in rows]
+
+
+def adaptation_table(rows: list[dict[str, Any]]) -> str:
+    """Mean +- s.d. (ddof = 1) over participants of each RMSE, and the ratio of
+    the recalibrated to the same-session RMSE, per method, as markdown."""
+    lines = [
+        "| method | same session | re-donned | re-donned, recalibrated | "
+        "recalibrated / same session |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        cells = []
+        for key in ("same_session", "redonned", "recalibrated"):
+            v = np.array([r[key] for r in mine])
+            sd = float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
+            cells.append(f"{v.mean():.4f} +- {sd:.4f}")
+        ratio = np.array([r["recalibrated"] / r["same_session"] for r in mine])
+        cells.append(f"{ratio.mean():.3f} (max {ratio.max():.3f})")
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tme.experiments.tmg.adaptation``: prints the table, writes the
+    rows as JSON."""
+    from .calibration import build_parameters
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--knobs",
+        metavar="SEARCH_JSON",
+        help="a calibration search file whose 'best' knobs make the simulator "
+        "(default: the simulator's defaults)",
+    )
+    parser.add_argument("--participants", type=int, default=9)
+    parser.add_argument("--jobs", type=int, default=None)
+    parser.add_argument("--out", help="JSON file for the rows")
+    args = parser.parse_args(argv)
+    s = TmgSettings(n_participants=args.participants)
+    if args.knobs:
+        knobs = json.loads(Path(args.knobs).read_text())["best"]
+        s = replace(s, parameters=build_parameters(knobs))
+    rows = run_adaptation(s, n_jobs=args.jobs)
+    print(adaptation_table(rows))
+    if args.out:
+        payload = {"knobs": args.knobs, "rows": rows}
+        text = json.dumps(payload, indent=1)
+        print("wrote", write_atomic(Path(args.out), text.encode()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
