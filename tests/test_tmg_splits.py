@@ -139,3 +139,13 @@ def test_redonned_split_trains_on_one_session_and_tests_on_the_other():
     x1 = preprocess(first, center=False).reshape(len(first), -1)
     x2 = preprocess(second, center=False).reshape(len(second), -1)
     np.testing.assert_allclose(Xte.reshape(len(Xte), -1), x2[test] - x1.mean(axis=0))
+
+
+def test_command_line_offers_every_split():
+    # The command line does not import the experiments to list them.
+    from tme.cli.experiments import EXPERIMENTS
+    from tme.experiments.tmg import SPLITS
+
+    tmg = next(e for e in EXPERIMENTS if e.words == ("reproduce", "tmg"))
+    split = next(o for o in tmg.options if o.flags == ("--split",))
+    assert tuple(split.keywords["choices"]) == SPLITS

@@ -162,7 +162,10 @@ class _Model(NamedTuple):
 
 def _as_model(model: Any, frame_shape: tuple[int, int] | None = None) -> _Model:
     """``model`` (an estimator, bytes or a path) with the frame it reads: its input
-    shape, or ``frame_shape`` for a model of flattened frames."""
+    shape, or ``frame_shape`` for a model of flattened frames. A ``_Model`` is
+    returned as it is: :func:`recalibrate` reads the file once."""
+    if isinstance(model, _Model):
+        return model
     m = read_model(model.to_bytes() if hasattr(model, "to_bytes") else model)
     if m.kind not in KINDS:
         raise ValueError(
@@ -430,6 +433,7 @@ def recalibrate(
     >>> bool(np.allclose(adapted.predict(moved), model.predict(X)))
     True
     """
-    x, _, _ = _check_data(_as_model(model, frame_shape), frames, targets, rest)
-    found = estimate_shift(model, x, targets, rest, frame_shape=frame_shape, **grid)
-    return shifted_model_bytes(model, found, x.mean(axis=0), frame_shape), found
+    model_ = _as_model(model, frame_shape)
+    found = estimate_shift(model_, frames, targets, rest, **grid)
+    mean = np.asarray(frames, dtype=np.float64).mean(axis=0)  # checked by now
+    return shifted_model_bytes(model_, found, mean), found

@@ -31,6 +31,7 @@ from .redonning import (
     simulate_redonned,
 )
 from .simulate import (
+    draw_participant,
     participant_activation,
     simulate_participant,
     simulate_recording,
@@ -62,6 +63,7 @@ __all__ = [
     "Recording",
     "TMGParameters",
     "cycle_profile",
+    "draw_participant",
     "effort_activation",
     "lowpass",
     "mechanism_seed",

@@ -16,7 +16,7 @@ from .movements import MOVEMENTS
 from .parameters import TMGParameters
 from .protocol import OFFLINE_PROTOCOL, Protocol
 from .recording import Recording
-from .simulate import simulate_participant, simulate_recording
+from .simulate import draw_participant, simulate_participant, simulate_recording
 from .streams import mechanism_rng, mechanism_seed
 
 __all__ = [
@@ -210,11 +210,8 @@ def _forearm(
     """The participant's anatomy drawn again as :func:`simulate_participant` draws
     it (the same forearm), and the root of its mechanisms' streams."""
     rng = participant_rng(random_state, participant)
-    root = mechanism_seed(rng, participant)
-    p = parameters
-    if p is not None and p.participant_spread > 0:
-        p = p.for_participant(mechanism_rng(root, "spread"))
-    return Anatomy.draw(participant, rng, p, movements), root
+    anatomy = draw_participant(participant, rng, parameters, movements)
+    return anatomy, mechanism_seed(rng, participant)
 
 
 def _stream(

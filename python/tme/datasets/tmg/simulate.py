@@ -19,6 +19,7 @@ from .recording import Recording
 from .streams import mechanism_rng, mechanism_seed
 
 __all__ = [
+    "draw_participant",
     "participant_activation",
     "simulate_participant",
     "simulate_recording",
@@ -222,12 +223,34 @@ def simulate_participant(
     rate_hz = check_rate(rate_hz)
     protocol = OFFLINE_PROTOCOL if protocol is None else protocol
     rng = participant_rng(random_state, participant)
+    anatomy = draw_participant(participant, rng, parameters, protocol.movements)
+    return simulate_recording(anatomy, protocol, rate_hz, rng)
+
+
+def draw_participant(
+    participant: int,
+    rng: np.random.Generator,
+    parameters: TMGParameters | None,
+    movements: tuple[str, ...],
+) -> Anatomy:
+    """The participant's anatomy, as :func:`simulate_participant` draws it from the
+    participant's stream ``rng``: with ``participant_spread`` > 0, the parameters
+    are first the participant's own (:meth:`TMGParameters.for_participant`, drawn
+    from the mechanisms' own stream, so the main stream's draws are unchanged).
+
+    Examples
+    --------
+    >>> from tme.datasets.tmg import MOVEMENTS, TMGParameters, participant_rng
+    >>> from tme.datasets.tmg.simulate import draw_participant
+    >>> p = TMGParameters(participant_spread=0.5, drift_counts_per_min=10.0)
+    >>> a = draw_participant(1, participant_rng(0, 1), p, MOVEMENTS)
+    >>> a.parameters.drift_counts_per_min != 10.0
+    True
+    """
     if parameters is not None and parameters.participant_spread > 0:
-        # from the mechanisms' own stream: the main stream's draws are unchanged
         spread = mechanism_rng(mechanism_seed(rng, participant), "spread")
         parameters = parameters.for_participant(spread)
-    anatomy = Anatomy.draw(participant, rng, parameters, protocol.movements)
-    return simulate_recording(anatomy, protocol, rate_hz, rng)
+    return Anatomy.draw(participant, rng, parameters, movements)
 
 
 def simulate_study(

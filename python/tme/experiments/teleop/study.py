@@ -17,11 +17,10 @@ from ...datasets.tmg import (
     TELEOP_PROTOCOL,
     Anatomy,
     TMGParameters,
-    mechanism_seed,
+    draw_participant,
     preprocess,
     simulate_recording,
 )
-from ...datasets.tmg.streams import mechanism_rng
 from ...parallel import iter_tasks
 from ...validation import check_int
 from ..common import (
@@ -328,10 +327,8 @@ def _run_participant(
     p = s.parameters
     plotted = s.plotted_task
     rng = np.random.default_rng(np.random.SeedSequence(s.seed, spawn_key=(pid,)))
-    if p.participant_spread > 0:
-        # as simulate_participant does, from the mechanisms' own stream
-        p = p.for_participant(mechanism_rng(mechanism_seed(rng, pid), "spread"))
-    anatomy = Anatomy.draw(pid, rng, p, TELEOP_MOVEMENTS)
+    anatomy = draw_participant(pid, rng, p, TELEOP_MOVEMENTS)
+    p = anatomy.parameters  # the participant's own (participant_spread)
     models, training = None, None
     if any(m != "oracle" for m in s.methods):
         models = train_models(anatomy, rng, s)

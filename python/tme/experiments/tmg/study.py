@@ -12,8 +12,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...datasets.tmg import (
-    CYCLE_S,
-    MOVEMENTS,
     N_REPETITIONS,
     OFFLINE_PROTOCOL,
     Recording,
@@ -171,12 +169,6 @@ def activation_rmse(
     return rmse(filtered[test], recording.stimulus[test])
 
 
-def _repetition(recording: Recording) -> NDArray[np.int64]:
-    """The repetition of the offline protocol each sample belongs to."""
-    cycle = np.floor(recording.timestamps / CYCLE_S).astype(np.int64)
-    return np.minimum(cycle // len(MOVEMENTS), N_REPETITIONS - 1)
-
-
 def split_recordings(
     participant: int, settings: TmgSettings
 ) -> tuple[Recording, NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
@@ -208,7 +200,7 @@ def split_recordings(
     # has no mean of frames it has not seen.
     x = preprocess(rec, center=False)
     if s.split == "repetition":
-        seen = _repetition(rec) < N_REPETITIONS - 1
+        seen = cv_groups(rec.timestamps, N_REPETITIONS) < N_REPETITIONS - 1
         train, test = plateau & seen, ~plateau & ~seen
         mean = x[seen].mean(axis=0)
         x_test = x[test] - mean
@@ -238,8 +230,8 @@ def participant_data(
     rows = evenly_spaced(len(Xtr), s.max_train)
     Xtr, Ytr, labels, stamps = Xtr[rows], Ytr[rows], labels[rows], stamps[rows]
     groups = cv_groups(stamps, s.cv_folds)
-    if len(np.unique(groups)) < s.cv_folds:
-        groups = np.floor(stamps / CYCLE_S).astype(np.int64)
+    if len(np.unique(groups)) < s.cv_folds:  # by cycle, as for more folds
+        groups = cv_groups(stamps, N_REPETITIONS + 1)
     scale = float(Xtr.std()) or 1.0
     data = ParticipantData(Xtr / scale, Ytr, labels, groups, Xte / scale)
     return test_rec, data, test_rec.stimulus[test], test
