@@ -99,3 +99,36 @@ def test_the_ablation_switches_each_group_off_in_turn(monkeypatch):
     for group, p in zip(MECHANISM_GROUPS, seen[1:], strict=True):
         assert not p.uses(group)
         assert all(p.uses(g) for g in MECHANISM_GROUPS if g != group)
+
+
+def test_the_per_sample_norm_reading_is_the_package_metric_times_sqrt6():
+    from tme.experiments.common import rmse
+    from tme.experiments.tmg.calibration import PER_SAMPLE_NORM_TARGETS
+
+    errors = np.random.default_rng(3).normal(size=(500, 6))
+    per_sample_norm = math.sqrt(np.mean(np.sum(errors**2, axis=1)))
+    scale = per_sample_norm / rmse(errors, 0 * errors)
+    for m, (mean, sd) in TARGETS.items():
+        assert PER_SAMPLE_NORM_TARGETS[m][0] * scale == pytest.approx(mean)
+        assert PER_SAMPLE_NORM_TARGETS[m][1] * scale == pytest.approx(sd)
+
+
+def test_the_command_scores_against_the_reading_it_is_given(monkeypatch, tmp_path):
+    import json
+
+    import tme.experiments.tmg.calibration as calibration
+
+    used = []
+
+    def record(p, settings=None, targets=None, n_jobs=None):
+        used.append(targets)
+        return _score({m: with_moments(*t) for m, t in TARGETS.items()}, targets)
+
+    monkeypatch.setattr(calibration, "score_parameters", record)
+    out = tmp_path / "s.json"
+    argv = ["--reading", "per-sample-norm", "--out", str(out), "--participants", "2"]
+    assert calibration.main(argv) == 0
+    assert used == [calibration.PER_SAMPLE_NORM_TARGETS]
+    written = json.loads(out.read_text())
+    assert written["reading"] == "per-sample-norm"
+    assert written["evaluations"][0]["loss"] > 0  # the targets' moments, not these

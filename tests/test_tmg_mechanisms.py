@@ -447,3 +447,29 @@ def test_participant_spread_scales_each_participants_strengths_reproducibly():
         simulate_participant(1, 5.0, 0, replace(base, participant_spread=0.0)).frames,
         simulate_participant(1, 5.0, 0, base).frames,
     )
+
+
+def test_participant_spread_scales_the_odds_of_fractions_never_reaching_one():
+    # A linear scale capped at 1 once made every taxel of a participant dead; the
+    # odds of a fraction are scaled instead, so it stays below 1 and keeps the
+    # dead:stuck ratio, and a small fraction still scales almost linearly.
+    base = TMGParameters(
+        dead_taxels=0.3, stuck_taxels=0.15, hysteresis=0.5, drift_counts_per_min=1.0
+    )
+    spread = replace(base, participant_spread=3.0)
+    seen_large = False
+    for participant in range(40):
+        q = spread.for_participant(np.random.default_rng(participant))
+        factor = q.drift_counts_per_min / base.drift_counts_per_min
+        seen_large |= factor > 10
+        broken = q.dead_taxels + q.stuck_taxels
+        assert 0 < broken < 1 and 0 < q.hysteresis < 1
+        assert q.dead_taxels / q.stuck_taxels == pytest.approx(2.0, rel=1e-12)
+        odds = broken / (1 - broken)
+        assert odds == pytest.approx(factor * 0.45 / 0.55, rel=1e-9)
+    assert seen_large  # the draw did reach factors that a cap would have clipped
+    small = TMGParameters(dead_taxels=1e-4, drift_counts_per_min=1.0)
+    q = replace(small, participant_spread=0.5).for_participant(
+        np.random.default_rng(1)
+    )
+    assert q.dead_taxels == pytest.approx(1e-4 * q.drift_counts_per_min, rel=1e-3)

@@ -251,8 +251,9 @@ class TMGParameters:
     def for_participant(self, rng: np.random.Generator) -> TMGParameters:
         """The parameters of one participant: with ``participant_spread`` > 0, the
         strengths of :data:`SPREAD_FIELDS` multiplied by ``exp(N(0, spread))`` drawn
-        from ``rng`` (fractions then capped at 1, dead plus stuck taxels at 1); the
-        same parameters otherwise, and nothing drawn.
+        from ``rng`` (for a fraction, its odds: the creep, the hysteresis, the
+        negative loading, and the dead and stuck taxels together, which keep their
+        ratio); the same parameters otherwise, and nothing drawn.
 
         Examples
         --------
@@ -265,20 +266,43 @@ class TMGParameters:
         if self.participant_spread == 0:
             return self
         factor = float(np.exp(rng.normal(0.0, self.participant_spread)))
-        scaled = {name: getattr(self, name) * factor for name in SPREAD_FIELDS}
+        scaled = {
+            name: getattr(self, name) * factor
+            for name in SPREAD_FIELDS
+            if name not in _FRACTIONS
+        }
+        # A fraction's odds are scaled, not the fraction: a large factor then
+        # brings it near 1 but never to it (a linear scale capped at 1 made
+        # every taxel dead for some participants: docs/reproduction.md).
         for name in ("creep_fraction", "hysteresis", "negative_loading"):
-            scaled[name] = min(scaled[name], 1.0)
-        broken = scaled["dead_taxels"] + scaled["stuck_taxels"]
-        if broken > 1:
-            scaled["dead_taxels"] /= broken
-            scaled["stuck_taxels"] /= broken
+            scaled[name] = _scale_odds(getattr(self, name), factor)
+        dead, stuck = self.dead_taxels, self.stuck_taxels
+        broken = dead + stuck
+        if broken > 0:
+            share = _scale_odds(broken, factor) / broken
+            scaled["dead_taxels"], scaled["stuck_taxels"] = dead * share, stuck * share
         return replace(self, **scaled)
+
+
+def _scale_odds(fraction: float, factor: float) -> float:
+    """The fraction whose odds are ``factor`` times those of ``fraction``: about
+    ``fraction * factor`` while small, below 1 always (1 stays 1)."""
+    if fraction >= 1:
+        return 1.0
+    return fraction * factor / (1 - fraction + fraction * factor)
 
 
 #: What ``participant_spread`` scales: every mechanism's strength but the time
 #: constant of creep, the number of recruited components and the power law's
 #: exponent (a shape, not a strength), and the bracelet's shift between sessions.
 _SHAPES = ("creep_tau_s", "recruitment_components", "power_law_exponent")
+_FRACTIONS = (
+    "creep_fraction",
+    "hysteresis",
+    "negative_loading",
+    "dead_taxels",
+    "stuck_taxels",
+)
 SPREAD_FIELDS: tuple[str, ...] = (
     *(n for group in MECHANISM_GROUPS.values() for n in group if n not in _SHAPES),
     "session_shift",

@@ -27,6 +27,8 @@ from .study import run_tmg
 
 __all__ = [
     "CALIBRATION_METHODS",
+    "PER_SAMPLE_NORM_TARGETS",
+    "READINGS",
     "REFERENCE",
     "TARGETS",
     "TOLERANCE",
@@ -41,6 +43,18 @@ __all__ = [
 #: stimulus's 0-1 scale) over 9 participants, as the earlier study of the same
 #: bracelet data reported them (docs/sources.md, "Tactile myography").
 TARGETS: dict[str, tuple[float, float]] = {"RR": (0.41, 0.23), "GP": (0.31, 0.05)}
+#: The same figures read as the RMSE of each sample's activation vector (the
+#: Euclidean norm over the 6 movements, then the root mean over samples), put on
+#: this package's scale, the root mean over every entry, by dividing by sqrt(6).
+#: Why this reading is plausible: docs/reproduction.md, "Calibration, third search".
+PER_SAMPLE_NORM_TARGETS: dict[str, tuple[float, float]] = {
+    m: (mean / math.sqrt(6), sd / math.sqrt(6)) for m, (mean, sd) in TARGETS.items()
+}
+#: The readings of the published figures that ``--reading`` offers.
+READINGS: dict[str, dict[str, tuple[float, float]]] = {
+    "per-entry": TARGETS,
+    "per-sample-norm": PER_SAMPLE_NORM_TARGETS,
+}
 #: A mean or a spread is matched when within this relative distance of its target.
 TOLERANCE = 0.20
 #: The only methods calibration may fit.
@@ -191,10 +205,11 @@ def calibrate(
     settings: TmgSettings | None = None,
     n_jobs: int | None = None,
     log: Any = None,
+    targets: dict[str, tuple[float, float]] | None = None,
 ) -> tuple[dict[str, float], list[dict[str, Any]]]:
     """Coordinate search over the knobs of :func:`build_parameters`: for each knob
     of ``search`` in turn, the candidate with the lowest loss is kept; ``rounds``
-    passes.
+    passes. ``targets`` default :data:`TARGETS`.
 
     Returns
     -------
@@ -206,7 +221,7 @@ def calibrate(
 
     def evaluate(knobs: dict[str, float]) -> CalibrationScore:
         p = build_parameters(knobs)
-        score = score_parameters(p, settings, n_jobs=n_jobs)
+        score = score_parameters(p, settings, targets, n_jobs=n_jobs)
         entry = {"knobs": dict(knobs), "parameters": asdict(p), **asdict(score)}
         history.append(entry)
         if log is not None:
@@ -232,6 +247,7 @@ def ablation(
     settings: TmgSettings | None = None,
     n_jobs: int | None = None,
     log: Any = None,
+    targets: dict[str, tuple[float, float]] | None = None,
 ) -> list[dict[str, Any]]:
     """RR and GP on the set of ``knobs`` with each mechanism group switched off in
     turn (``TMGParameters.without``), and with none off (first): what each group
@@ -246,7 +262,7 @@ def ablation(
     rows = []
     for group in (None, *MECHANISM_GROUPS):
         p = full if group is None else full.without(group)
-        score = score_parameters(p, settings, n_jobs=n_jobs)
+        score = score_parameters(p, settings, targets, n_jobs=n_jobs)
         row = {"off": group, **{k: getattr(score, k) for k in ("mean", "sd")}}
         row.update(loss=score.loss, within=score.within)
         rows.append(row)
@@ -266,20 +282,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the evaluations")
     parser.add_argument(
+        "--reading",
+        choices=tuple(READINGS),
+        default="per-entry",
+        help="how the published RMSE is read: over every entry (this package's "
+        "metric) or per sample's activation vector (the targets divided by sqrt(6))",
+    )
+    parser.add_argument(
         "--ablate",
         metavar="SEARCH_JSON",
         help="instead of searching: the ablation of the best knobs of this file "
         "(what --out wrote)",
     )
     args = parser.parse_args(argv)
+    targets = READINGS[args.reading]
     if args.ablate:
         knobs = json.loads(Path(args.ablate).read_text())["best"]
         settings = TmgSettings(
             n_participants=args.participants, methods=CALIBRATION_METHODS
         )
-        rows = ablation(knobs, settings, n_jobs=args.jobs, log=print)
+        rows = ablation(knobs, settings, n_jobs=args.jobs, log=print, targets=targets)
         if args.out:
-            text = json.dumps({"knobs": knobs, "ablation": rows}, indent=1)
+            payload = {"knobs": knobs, "reading": args.reading, "targets": targets}
+            text = json.dumps({**payload, "ablation": rows}, indent=1)
             print("wrote", write_atomic(Path(args.out), text.encode()))
         return 0
     start = {k: float(v) for k, v in json.loads(args.start).items()}
@@ -288,11 +313,12 @@ def main(argv: list[str] | None = None) -> int:
         n_participants=args.participants, methods=CALIBRATION_METHODS
     )
     best, history = calibrate(
-        start, search, args.rounds, settings, n_jobs=args.jobs, log=print
+        start, search, args.rounds, settings, args.jobs, print, targets
     )
     print("best:", json.dumps(best))
     if args.out:
-        payload = {"best": best, "targets": TARGETS, "evaluations": history}
+        payload = {"best": best, "reading": args.reading, "targets": targets}
+        payload["evaluations"] = history
         text = json.dumps(payload, indent=1)
         print("wrote", write_atomic(Path(args.out), text.encode()))
     return 0
