@@ -124,7 +124,13 @@ def test_offset_takes_up_a_constant_error_at_rest(models, data):
     shifted = Y.copy()
     shifted[:] += [0.3, -0.1]
     _, found = recalibrate(
-        models["trr"], X, shifted, rest=rest, max_along=0.0, max_around=0.0
+        models["trr"],
+        X,
+        shifted,
+        rest=rest,
+        method="prediction",
+        max_along=0.0,
+        max_around=0.0,
     )
     assert (found.along, found.around) == (0.0, 0.0)
     residual = (shifted - models["trr"].predict(X))[rest].mean(axis=0)

@@ -36,10 +36,18 @@ def test_rows_and_table(rows):
     for r in rows:
         assert all(
             np.isfinite(r[k]) and r[k] > 0
-            for k in ("same_session", "redonned", "recalibrated")
+            for k in (
+                "same_session",
+                "redonned",
+                "recalibrated",
+                "recalibrated_by_error",
+            )
         )
         n_cal = round(CALIBRATION_PROTOCOL.duration_s * SETTINGS.rate_hz)
         assert r["found"]["n_samples"] == n_cal
+        assert r["found"]["method"] == "registration"
+        assert r["found_by_reference"]["gain"] != 1.0 == r["found"]["gain"]
+        assert r["found_by_error"]["method"] == "prediction"
     table = adaptation_table(rows)
     assert table.count("\n") == 3 and "| RR |" in table and "| TME |" in table
 
@@ -47,3 +55,22 @@ def test_rows_and_table(rows):
 def test_unknown_method_is_refused():
     with pytest.raises(ValueError, match="methods must be among"):
         run_adaptation(SETTINGS, methods=("GP",))
+
+
+def test_the_reference_recording_is_the_first_sessions_bracelet():
+    # Recorded twice in the same place (the reference and a re-donning that moves
+    # nothing; no jitter of the bracelet between recordings), the two differ only
+    # by their streams: registration finds no move.
+    from tme.datasets.tmg import TMGParameters, preprocess, simulate_calibration
+    from tme.datasets.tmg.redonning import Donning
+    from tme.registration import Reference, register
+
+    still = TMGParameters(session_shift=0.0)
+    ref = simulate_calibration(1, None, 20.0, 0, still)
+    same = simulate_calibration(1, Donning(0.0, 0.0, 0.0, 1.0), 20.0, 0, still)
+    assert not np.array_equal(ref.frames, same.frames)
+    np.testing.assert_array_equal(ref.stimulus, same.stimulus)
+    reference = Reference.from_recording(preprocess(ref), ref.stimulus)
+    found = register(reference, preprocess(same), same.stimulus)
+    assert abs(found.around) <= 0.25 and abs(found.along) <= 0.25
+    assert found.gain == pytest.approx(1.0, abs=0.1)

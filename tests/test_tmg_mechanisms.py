@@ -469,7 +469,5 @@ def test_participant_spread_scales_the_odds_of_fractions_never_reaching_one():
         assert odds == pytest.approx(factor * 0.45 / 0.55, rel=1e-9)
     assert seen_large  # the draw did reach factors that a cap would have clipped
     small = TMGParameters(dead_taxels=1e-4, drift_counts_per_min=1.0)
-    q = replace(small, participant_spread=0.5).for_participant(
-        np.random.default_rng(1)
-    )
+    q = replace(small, participant_spread=0.5).for_participant(np.random.default_rng(1))
     assert q.dead_taxels == pytest.approx(1e-4 * q.drift_counts_per_min, rel=1e-3)

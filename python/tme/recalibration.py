@@ -3,6 +3,11 @@ far the bracelet slid along the forearm and turned around it, and write an ordin
 model file that reads the new frames as the old model read the old ones
 (docs/adaptation.md).
 
+The move is found by registration against a reference recording that the model file
+keeps (:func:`with_reference`, :mod:`tme.registration`), or, without one, by the
+model's own error on the new recording (``method="prediction"``, which measured
+worse: docs/adaptation.md).
+
 A shift of the sensor is a linear map of each frame, separable in its two modes:
 ``x_old = A @ x_new @ B.T``. A CP weight tensor seen through that map is again a CP
 tensor of the same rank, with factors ``A.T a_r`` and ``B.T b_r``; so the adapted
@@ -21,87 +26,32 @@ from numpy.typing import ArrayLike, NDArray
 
 from .io import ModelFile, model_bytes, read_model
 from .loading import from_model_file
-from .validation import check_finite_input
+from .registration import (
+    Reference,
+    map_frames,
+    move_matrices,
+    register,
+    shift_matrix,
+)
+from .validation import finite_array
 
 __all__ = [
+    "METHODS",
     "Recalibration",
     "estimate_shift",
     "map_frames",
+    "model_reference",
     "recalibrate",
     "shift_matrix",
     "shifted_model_bytes",
+    "with_reference",
 ]
+
+#: How :func:`recalibrate` finds the move.
+METHODS = ("auto", "registration", "prediction")
 
 #: Model kinds that recalibration adapts (regressors: the offset is on outputs).
 KINDS = ("trr", "tme")
-
-
-def shift_matrix(n: int, shift: float, circular: bool) -> NDArray[np.float64]:
-    """The (n, n) matrix ``M`` with ``(M @ v)[i]`` = ``v`` read at position
-    ``i + shift``, by linear interpolation.
-
-    Parameters
-    ----------
-    n : int
-        Length of the mode.
-    shift : float
-        Displacement, in samples of the mode.
-    circular : bool
-        Wrap around (the bracelet's ring) or hold the edge value (along the
-        forearm, where the sensor ends).
-
-    Examples
-    --------
-    >>> from tme.recalibration import shift_matrix
-    >>> import numpy as np
-    >>> (shift_matrix(4, 1.0, True) @ np.arange(4.0)).tolist()
-    [1.0, 2.0, 3.0, 0.0]
-    >>> (shift_matrix(4, 0.5, False) @ np.arange(4.0)).tolist()
-    [0.5, 1.5, 2.5, 3.0]
-    """
-    if not np.isfinite(shift):
-        raise ValueError(f"shift must be finite; found {shift!r}")
-    pos = np.arange(n) + float(shift)
-    low = np.floor(pos).astype(np.int64)
-    frac = pos - low
-    m = np.zeros((n, n))
-    for j, w in ((low, 1.0 - frac), (low + 1, frac)):
-        j = j % n if circular else np.clip(j, 0, n - 1)
-        np.add.at(m, (np.arange(n), j), w)
-    return m
-
-
-def _matrices(
-    shape: tuple[int, ...], along: float, around: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    return shift_matrix(shape[0], along, False), shift_matrix(shape[1], around, True)
-
-
-def map_frames(frames: ArrayLike, along: float, around: float) -> NDArray[np.float64]:
-    """Frames of a moved sensor mapped back to where the sensor was.
-
-    A pattern that the old sensor saw at row ``i``, column ``j`` appears at row
-    ``i + along``, column ``j + around`` (modulo the columns) after the move; the
-    result at ``(i, j)`` is the new frame read there.
-
-    Parameters
-    ----------
-    frames : array of shape (n, rows, columns) or (rows, columns)
-    along, around : float
-        The move, in rows and columns.
-
-    Returns
-    -------
-    ndarray of the shape of ``frames``
-    """
-    x = np.asarray(frames, dtype=np.float64)
-    if x.ndim not in (2, 3):
-        raise ValueError(
-            f"frames must have shape (n, rows, columns) or (rows, columns); found "
-            f"{x.shape}"
-        )
-    a, b = _matrices(x.shape[-2:], along, around)
-    return (a @ x) @ b.T
 
 
 @dataclass(frozen=True)
@@ -120,6 +70,14 @@ class Recalibration:
         recalibrated model.
     n_samples : int
         Samples of the calibration recording.
+    gain : float
+        Scale of the mapped frames (registration: the strap's pressure); 1 for
+        ``method="prediction"``.
+    method : str
+        ``"registration"`` or ``"prediction"``.
+    mismatch : float or None
+        Registration only: the patterns' relative squared error after the move
+        (:class:`tme.registration.Registration`).
     """
 
     along: float
@@ -128,16 +86,9 @@ class Recalibration:
     rmse_before: float
     rmse_after: float
     n_samples: int
-
-
-def _array(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    """``value`` as float64, refused with :class:`tme.InputError` at a NaN or inf."""
-    try:
-        x = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"`{name}`: expected numbers, found {exc}") from None
-    check_finite_input(x.reshape(-1), x.shape, name)
-    return x
+    gain: float = 1.0
+    method: str = "prediction"
+    mismatch: float | None = None
 
 
 def _rmse(a: NDArray, b: NDArray) -> float:
@@ -150,6 +101,12 @@ class _Model(NamedTuple):
     file: ModelFile
     estimator: Any
     frame: tuple[int, int]
+
+    def inputs(self, frames: NDArray) -> NDArray:
+        """Frames as the model reads them (flattened for a 1-mode model)."""
+        if len(self.file.input_shape) == 2:
+            return frames
+        return frames.reshape(*frames.shape[: frames.ndim - 2], -1)
 
     def predict(self, frames: NDArray) -> NDArray:
         x = (
@@ -198,13 +155,13 @@ def _check_data(
     model: _Model, frames: ArrayLike, targets: ArrayLike, rest: ArrayLike | None
 ) -> tuple[NDArray, NDArray, NDArray]:
     m = model.file
-    x = _array("frames", frames)
+    x = finite_array("frames", frames)
     if x.ndim != 3 or tuple(x.shape[1:]) != model.frame:
         raise ValueError(
             f"frames must have shape (n, {model.frame[0]}, {model.frame[1]}); "
             f"found {x.shape}"
         )
-    y = _array("targets", targets)
+    y = finite_array("targets", targets)
     y = y.reshape(len(y), -1) if y.ndim == 1 else y
     if y.shape != (len(x), m.n_outputs):
         raise ValueError(
@@ -336,9 +293,13 @@ def shifted_model_bytes(
     recalibration: Recalibration,
     mean: ArrayLike | None = None,
     frame_shape: tuple[int, int] | None = None,
+    level: ArrayLike | None = None,
 ) -> bytes:
     """The model file that reads frames of the moved sensor as ``model`` read the
     old ones, with ``recalibration.offset`` added to its outputs.
+
+    The old frame is taken to be ``gain * map_frames(x_new, along, around) +
+    level`` (the move, the gain of ``recalibration``).
 
     Parameters
     ----------
@@ -349,18 +310,30 @@ def shifted_model_bytes(
         default: the old file's.
     frame_shape : (int, int), optional
         As in :func:`estimate_shift`.
+    level : array of the frame's shape, optional
+        Added to the mapped frames (registration's rest correction); default 0.
 
     Returns
     -------
     bytes
         A model file of the same kind, ranks and size; its metadata key
-        ``recalibration`` records the move (JSON).
+        ``recalibration`` records the move (JSON). A reference recording of
+        ``model`` is not kept: it is in the old sensor's place (recalibrate the
+        original file again after another move).
     """
     model_ = _as_model(model, frame_shape)
     m = model_.file
-    a, b = _matrices(model_.frame, recalibration.along, recalibration.around)
+    a, b = move_matrices(model_.frame, recalibration.along, recalibration.around)
+    a = recalibration.gain * a
     old_mean = m.input_mean.reshape(model_.frame)
-    new_mean = old_mean if mean is None else _array("mean", mean)
+    new_mean = old_mean if mean is None else finite_array("mean", mean)
+    if level is not None:
+        shift = finite_array("level", level)
+        if shift.shape != model_.frame:
+            raise ValueError(
+                f"level must have shape {model_.frame}; found {shift.shape}"
+            )
+        old_mean = old_mean - shift  # W.(x_old - m) = W.(g a x b^T - (m - level))
     if new_mean.shape != model_.frame:
         raise ValueError(f"mean must have shape {model_.frame}; found {new_mean.shape}")
     offset = np.asarray(recalibration.offset, dtype=np.float64)
@@ -369,7 +342,7 @@ def shifted_model_bytes(
             f"the offset must have {m.n_outputs} values, one per output; found "
             f"{offset.shape}"
         )
-    tensors = dict(m.tensors)
+    tensors = {k: v for k, v in m.tensors.items() if not k.startswith("reference.")}
     groups = [f"expert.{k}" for k in range(max(m.n_experts, 1))]
     if "gate.bias" in tensors:
         groups.append("gate")
@@ -391,12 +364,79 @@ def shifted_model_bytes(
     return data
 
 
+def with_reference(
+    model: Any,
+    frames: ArrayLike,
+    targets: ArrayLike,
+    frame_shape: tuple[int, int] | None = None,
+    max_delay: int = 0,
+) -> bytes:
+    """The model file with a reference recording kept in it, for recalibration
+    after the sensor moves (:func:`recalibrate`).
+
+    The reference is a labelled recording with the sensor where the model was
+    trained: the training recording itself (it is where the model's weights
+    are), or a short protocol (a rest and one contraction of each movement)
+    recorded then. After a move, record the short protocol and call
+    :func:`recalibrate`.
+
+    Parameters
+    ----------
+    model : estimator, bytes or path
+        A fitted regressor (``trr`` or ``tme``), or its model file.
+    frames : array of shape (n, rows, columns)
+        Preprocessed as the model's inputs are.
+    targets : array of shape (n, n_outputs) or (n,)
+        Their cue.
+    frame_shape : (int, int), optional
+        As in :func:`estimate_shift`.
+    max_delay : int, default=0
+        The longest delay of the cue tried, in samples
+        (:meth:`tme.registration.Reference.from_recording`).
+
+    Returns
+    -------
+    bytes
+        The same model file with tensors ``reference.rest`` and
+        ``reference.patterns`` (docs/format.md): the patterns of the recording
+        (:meth:`tme.registration.Reference.from_recording`). Prediction is unchanged.
+    """
+    model_ = _as_model(model, frame_shape)
+    x, y, _ = _check_data(model_, frames, targets, None)
+    ref = Reference.from_recording(x, y, max_delay)
+    m = model_.file
+    tensors = dict(m.tensors)
+    tensors["reference.rest"] = ref.rest.reshape(m.input_shape)
+    tensors["reference.patterns"] = ref.patterns.reshape(m.n_outputs, *m.input_shape)
+    data = model_bytes(tensors, dict(m.metadata))
+    read_model(data)  # through the one reader
+    return data
+
+
+def model_reference(
+    model: Any, frame_shape: tuple[int, int] | None = None
+) -> Reference | None:
+    """The reference recording that a model file keeps (:func:`with_reference`),
+    as frames of the model's frame shape, or None."""
+    model_ = _as_model(model, frame_shape)
+    t = model_.file.tensors
+    if "reference.rest" not in t:
+        return None
+    rest = t["reference.rest"].reshape(model_.frame)
+    patterns = t["reference.patterns"].reshape(-1, *model_.frame)
+    return Reference(rest, patterns)
+
+
 def recalibrate(
     model: Any,
     frames: ArrayLike,
     targets: ArrayLike,
     rest: ArrayLike | None = None,
     frame_shape: tuple[int, int] | None = None,
+    reference: Reference | None = None,
+    method: str = "auto",
+    max_delay: int = 0,
+    fit_gain: bool = False,
     **grid: float,
 ) -> tuple[bytes, Recalibration]:
     """Estimate the sensor's move from a short recording and adapt the model.
@@ -404,36 +444,84 @@ def recalibrate(
     Parameters
     ----------
     model, frames, targets, rest, frame_shape
-        As in :func:`estimate_shift`.
+        As in :func:`estimate_shift`; ``frames`` the short protocol recorded
+        after the move.
+    reference : Reference, optional
+        The same protocol recorded before the move; default: the one the model
+        file keeps (:func:`with_reference`).
+    method : {"auto", "registration", "prediction"}
+        ``"registration"``: the move that maps the recording's patterns onto the
+        reference's (:func:`tme.registration.register`), with the strap's gain and
+        the rest frame's change; ``"prediction"``: the move under which the
+        model's predictions are closest to ``targets`` (:func:`estimate_shift`).
+        ``"auto"``: registration when there is a reference, else an error that
+        says how to keep one.
+    max_delay : int, default=0
+        Registration: the longest delay of the cue tried for the recording's
+        patterns, in samples.
+    fit_gain : bool, default=False
+        Registration: also fit the patterns' amplitude (the strap's pressure).
+        Only when the reference is the same short protocol: short contractions
+        have smaller patterns than the long holds of a training recording.
     **grid
-        ``max_along``, ``max_around``, ``step``, ``fine_step`` of
-        :func:`estimate_shift`.
+        ``max_along``, ``max_around``, ``step``, ``fine_step``.
 
     Returns
     -------
     model_bytes : bytes
-        The adapted model file (:func:`shifted_model_bytes`), centred on the
-        calibration frames' mean.
+        The adapted model file (:func:`shifted_model_bytes`).
     recalibration : Recalibration
 
     Examples
     --------
     >>> import numpy as np, tme
-    >>> from tme.recalibration import map_frames, recalibrate
+    >>> from tme.recalibration import recalibrate, with_reference
     >>> rng = np.random.default_rng(0)
     >>> X = rng.normal(size=(300, 8, 40))
     >>> w = np.zeros((8, 40)); w[3:5, 10:14] = 1.0
     >>> y = np.einsum("nij,ij->n", X, w)
     >>> model = tme.TensorRidge(rank=1, alpha=1e-3).fit(X, y)
-    >>> moved = np.roll(X, 2, axis=2)          # the ring turned by 2 columns
-    >>> data, found = recalibrate(model, moved, y)
-    >>> round(found.around, 2), round(found.along, 2)
-    (2.0, 0.0)
+    >>> # the short protocol: rest, then the pattern w at three strengths
+    >>> cue = np.repeat([0.0, 1.0, 0.0, 0.5, 0.0, 0.8], 10)
+    >>> frames = 0.01 * rng.normal(size=(60, 8, 40)) + cue[:, None, None] * w
+    >>> kept = with_reference(model, frames, cue)
+    >>> moved = np.roll(frames, 2, axis=2)          # the ring turned by 2 columns
+    >>> data, found = recalibrate(kept, moved, cue, fit_gain=True)
+    >>> round(found.around, 1), round(found.along, 1), found.method
+    (2.0, 0.0, 'registration')
     >>> adapted = tme.TensorRidge.from_model_file(tme.io.read_model(data))
-    >>> bool(np.allclose(adapted.predict(moved), model.predict(X)))
+    >>> Xm = np.roll(X, 2, axis=2)
+    >>> bool(np.allclose(adapted.predict(Xm), model.predict(X), atol=0.05))
     True
     """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}; found {method!r}")
     model_ = _as_model(model, frame_shape)
-    found = estimate_shift(model_, frames, targets, rest, **grid)
-    mean = np.asarray(frames, dtype=np.float64).mean(axis=0)  # checked by now
-    return shifted_model_bytes(model_, found, mean), found
+    if method == "prediction":
+        found = estimate_shift(model_, frames, targets, rest, **grid)
+        mean = np.asarray(frames, dtype=np.float64).mean(axis=0)  # checked by now
+        return shifted_model_bytes(model_, found, mean), found
+    if reference is None:
+        reference = model_reference(model_)
+    if reference is None:
+        raise ValueError(
+            "registration needs a reference recording: keep one in the model file "
+            "when it is trained (tme.recalibration.with_reference, or tme "
+            "calibrate --reference), pass reference=, or use method='prediction'"
+        )
+    x, y, _ = _check_data(model_, frames, targets, rest)
+    moved = register(reference, x, y, max_delay=max_delay, fit_gain=fit_gain, **grid)
+    before = _rmse(model_.predict(x), y)
+    after = _rmse(model_.predict(moved.apply(x)), y)
+    found = Recalibration(
+        moved.along,
+        moved.around,
+        [0.0] * model_.file.n_outputs,
+        before,
+        after,
+        len(x),
+        gain=moved.gain,
+        method="registration",
+        mismatch=moved.mismatch,
+    )
+    return shifted_model_bytes(model_, found, level=moved.level), found

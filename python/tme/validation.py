@@ -285,6 +285,17 @@ def check_finite_input(
     )
 
 
+def finite_array(argument: str, value: Any) -> NDArray[np.float64]:
+    """``value`` as a float64 array: ValueError when it is not numbers,
+    :class:`tme.InputError` at its first NaN or infinite value."""
+    try:
+        x = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"`{argument}`: expected numbers, found {exc}") from None
+    check_finite_input(x.reshape(-1), x.shape, argument)
+    return x
+
+
 def overflow_checked() -> np.errstate:
     """A context in which numpy does not warn about overflow and invalid operations.
 

@@ -178,6 +178,31 @@ impl Expert {
     }
 }
 
+/// A short recording made when the model was trained, kept for recalibration after
+/// the sensor moves (docs/adaptation.md): the rest frame and, per output, the change
+/// of the frame per unit of that output. Prediction does not use it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    rest: Vec<f64>,
+    patterns: Vec<f64>,
+}
+
+impl Reference {
+    pub(crate) fn new(rest: Vec<f64>, patterns: Vec<f64>) -> Reference {
+        Reference { rest, patterns }
+    }
+
+    /// The rest frame, flattened (length P).
+    pub fn rest(&self) -> &[f64] {
+        &self.rest
+    }
+
+    /// The patterns, (D_out, P) row-major.
+    pub fn patterns(&self) -> &[f64] {
+        &self.patterns
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -832,3 +832,80 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn a_reference_recording_is_optional_paired_and_shaped() {
+    // Rest frame (input_shape [2, 3]) and patterns (n_outputs 2, then [2, 3]).
+    let rest = f64_tensor("reference.rest", &[2, 3], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    let patterns = f64_tensor("reference.patterns", &[2, 2, 3], &[0.5; 12]);
+    let mut with = base();
+    with.push(rest.clone());
+    with.push(patterns.clone());
+    let file = tme_core::ModelFile::from_bytes(&with.to_bytes()).unwrap();
+    let reference = file.reference().unwrap();
+    assert_eq!(reference.rest(), &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    assert_eq!(reference.patterns(), &[0.5; 12]);
+    assert!(tme_core::ModelFile::from_bytes(&base().to_bytes())
+        .unwrap()
+        .reference()
+        .is_none());
+    // Prediction ignores it: the same outputs with and without.
+    let x = [0.3, -0.2, 0.1, 0.7, -0.4, 0.2];
+    let predict = |bytes: &[u8]| {
+        let mut p = tme_core::Predictor::new(Model::from_bytes(bytes).unwrap());
+        let mut y = [0.0; 2];
+        p.predict(&x, &mut y).unwrap();
+        y
+    };
+    assert_eq!(predict(&base().to_bytes()), predict(&with.to_bytes()));
+
+    // One without the other.
+    let mut only_rest = base();
+    only_rest.push(rest.clone());
+    expect(
+        &only_rest.to_bytes(),
+        K::MissingTensor,
+        Some("reference.patterns"),
+        &["go together"],
+    );
+    let mut only_patterns = base();
+    only_patterns.push(patterns.clone());
+    expect(
+        &only_patterns.to_bytes(),
+        K::MissingTensor,
+        Some("reference.rest"),
+        &["go together"],
+    );
+    // Shapes.
+    expect_replaced(
+        &with,
+        K::Shape,
+        &[
+            (
+                f64_tensor("reference.rest", &[3, 2], &[0.0; 6]),
+                &["[2, 3] (input_shape)", "found [3, 2]"],
+            ),
+            (
+                f64_tensor("reference.patterns", &[1, 2, 3], &[0.0; 6]),
+                &["[2, 2, 3] (n_outputs, then input_shape)", "found [1, 2, 3]"],
+            ),
+        ],
+    );
+    let mut bad = with.clone();
+    bad.set_value("reference.patterns", 4, f64::NAN);
+    expect(
+        &bad.to_bytes(),
+        K::NonFinite,
+        Some("reference.patterns"),
+        &["element 4"],
+    );
+    // Not in a classifier.
+    expect_pushed(
+        &model_file(&spec("tlr")),
+        K::UnexpectedTensor,
+        &[(
+            f64_tensor("reference.rest", &[2, 3], &[0.0; 6]),
+            &["for regressors (trr, tme)"],
+        )],
+    );
+}

@@ -56,6 +56,13 @@ fn to_dict<'py>(py: Python<'py>, file: &ModelFile) -> PyResult<Bound<'py, PyDict
             tensors.set_item(format!("expert.{k}.covariance"), array(py, cov, &[n, n])?)?;
         }
     }
+    if let Some(reference) = file.reference() {
+        tensors.set_item("reference.rest", array(py, reference.rest(), shape)?)?;
+        let mut patterns_shape = vec![n];
+        patterns_shape.extend_from_slice(shape);
+        let patterns = array(py, reference.patterns(), &patterns_shape)?;
+        tensors.set_item("reference.patterns", patterns)?;
+    }
     let metadata = PyDict::new(py);
     for (key, value) in file.metadata() {
         metadata.set_item(key, value)?;

@@ -7,7 +7,7 @@ use super::names::Tensors;
 use super::size::check_load_work;
 use super::values::{check_covariance_shape, decode, read_covariance, read_factors, read_vector};
 use crate::error::{Error, FormatErrorKind as Kind};
-use crate::parts::{Expert, Gate, ModelKind};
+use crate::parts::{Expert, Gate, ModelKind, Reference};
 
 /// The validated values of a file, in the file's layout.
 pub(super) struct Values {
@@ -16,6 +16,7 @@ pub(super) struct Values {
     pub(super) gate: Option<Gate>,
     /// K for tme, 1 for trr, none for tlr.
     pub(super) experts: Vec<Expert>,
+    pub(super) reference: Option<Reference>,
 }
 
 /// Checks every tensor against the declared model and decodes it: all shapes and ranks
@@ -114,9 +115,48 @@ pub(super) fn build(model: &DeclaredModel, tensors: Tensors<'_>) -> Result<Value
         experts.push(Expert::new(bias, factors, covariance));
     }
 
+    let reference = read_reference(model, &tensors)?;
     Ok(Values {
         input_mean,
         gate,
         experts,
+        reference,
     })
+}
+
+/// The reference recording's rest frame (input_shape) and patterns (n_outputs, then
+/// input_shape): both or neither.
+fn read_reference(
+    model: &DeclaredModel,
+    tensors: &Tensors<'_>,
+) -> Result<Option<Reference>, Error> {
+    let why = "reference recording (`reference.rest` and `reference.patterns` go together)";
+    let (rest, patterns) = match (&tensors.reference_rest, &tensors.reference_patterns) {
+        (None, None) => return Ok(None),
+        (Some(_), None) => return Err(missing("reference.patterns", why)),
+        (None, Some(_)) => return Err(missing("reference.rest", why)),
+        (Some(r), Some(p)) => (r, p),
+    };
+    if rest.shape() != model.input_shape.as_slice() {
+        return Err(shape_error(
+            Kind::Shape,
+            "reference.rest",
+            format!("{:?} (input_shape)", model.input_shape),
+            rest.shape(),
+        ));
+    }
+    let mut expected = vec![model.n_outputs];
+    expected.extend_from_slice(&model.input_shape);
+    if patterns.shape() != expected.as_slice() {
+        return Err(shape_error(
+            Kind::Shape,
+            "reference.patterns",
+            format!("{expected:?} (n_outputs, then input_shape)"),
+            patterns.shape(),
+        ));
+    }
+    Ok(Some(Reference::new(
+        decode("reference.rest", rest)?,
+        decode("reference.patterns", patterns)?,
+    )))
 }

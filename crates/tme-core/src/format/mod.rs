@@ -20,7 +20,7 @@ use safetensors::SafeTensors;
 
 use crate::error::{Error, FormatErrorKind as Kind};
 use crate::limits::MAX_FILE_BYTES;
-use crate::parts::{Expert, Gate, ModelKind};
+use crate::parts::{Expert, Gate, ModelKind, Reference};
 
 mod build;
 mod digest;
@@ -47,6 +47,7 @@ pub struct ModelFile {
     pub(crate) input_mean: Option<Vec<f64>>,
     pub(crate) gate: Option<Gate>,
     pub(crate) experts: Vec<Expert>,
+    pub(crate) reference: Option<Reference>,
     pub(crate) metadata: BTreeMap<String, String>,
 }
 
@@ -97,6 +98,12 @@ impl ModelFile {
     /// symmetric (the mean of the file's two triangles).
     pub fn experts(&self) -> &[Expert] {
         &self.experts
+    }
+
+    /// The reference recording the file keeps for recalibration (docs/adaptation.md),
+    /// if any: prediction does not use it.
+    pub fn reference(&self) -> Option<&Reference> {
+        self.reference.as_ref()
     }
 
     /// Every metadata entry of the file, the required and informational keys validated
@@ -204,6 +211,7 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<ModelFile, Error> {
         input_mean: values.input_mean,
         gate: values.gate,
         experts: values.experts,
+        reference: values.reference,
         metadata: metadata.into_iter().collect(),
     })
 }

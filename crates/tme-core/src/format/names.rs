@@ -19,6 +19,8 @@ enum TensorId {
     ExpertBias(usize),
     ExpertFactor(usize, usize),
     ExpertCovariance(usize),
+    ReferenceRest,
+    ReferencePatterns,
 }
 
 /// A canonical decimal index (no sign, no leading zeros).
@@ -38,6 +40,8 @@ fn parse_name(name: &str) -> Option<TensorId> {
             Some(TensorId::ExpertFactor(parse_index(k)?, parse_index(d)?))
         }
         ["expert", k, "covariance"] => parse_index(k).map(TensorId::ExpertCovariance),
+        ["reference", "rest"] => Some(TensorId::ReferenceRest),
+        ["reference", "patterns"] => Some(TensorId::ReferencePatterns),
         _ => None,
     }
 }
@@ -60,6 +64,9 @@ pub(super) struct Tensors<'a> {
     pub(super) gate_factors: Vec<Option<TensorView<'a>>>,
     /// One per expert (none for tlr).
     pub(super) experts: Vec<ExpertTensors<'a>>,
+    /// The reference recording's rest frame and patterns (trr and tme only).
+    pub(super) reference_rest: Option<TensorView<'a>>,
+    pub(super) reference_patterns: Option<TensorView<'a>>,
 }
 
 /// A tensor the declared model does not have.
@@ -95,6 +102,8 @@ pub(super) fn classify_tensors<'a>(
                 ..ExpertTensors::default()
             })
             .collect(),
+        reference_rest: None,
+        reference_patterns: None,
     };
     let mut named: Vec<(&str, TensorView<'a>)> = st.iter().collect();
     named.sort_by(|a, b| a.0.cmp(b.0));
@@ -104,7 +113,8 @@ pub(super) fn classify_tensors<'a>(
             unexpected(
                 name,
                 "format v1 defines `input.mean`, `gate.bias`, `gate.factor.{d}`, \
-                 `expert.{k}.bias`, `expert.{k}.factor.{d}`, `expert.{k}.covariance`"
+                 `expert.{k}.bias`, `expert.{k}.factor.{d}`, `expert.{k}.covariance`, \
+                 `reference.rest`, `reference.patterns`"
                     .to_string(),
             )
         })?;
@@ -156,6 +166,14 @@ pub(super) fn classify_tensors<'a>(
                 &mut found.experts[k].factors[d]
             }
             TensorId::ExpertCovariance(k) => &mut found.experts[expert_index(k)?].covariance,
+            TensorId::ReferenceRest | TensorId::ReferencePatterns if kind == ModelKind::Tlr => {
+                return Err(unexpected(
+                    name,
+                    "a reference recording is for regressors (trr, tme)".to_string(),
+                ))
+            }
+            TensorId::ReferenceRest => &mut found.reference_rest,
+            TensorId::ReferencePatterns => &mut found.reference_patterns,
         };
         if view.dtype() != Dtype::F64 {
             return Err(Error::format(
@@ -198,6 +216,12 @@ mod tests {
             parse_name("expert.3.covariance"),
             Some(TensorId::ExpertCovariance(3))
         );
+        assert_eq!(parse_name("reference.rest"), Some(TensorId::ReferenceRest));
+        assert_eq!(
+            parse_name("reference.patterns"),
+            Some(TensorId::ReferencePatterns)
+        );
+        assert_eq!(parse_name("reference.mean"), None);
         assert_eq!(parse_name("expert.01.bias"), None);
         assert_eq!(parse_name("expert.-1.bias"), None);
         assert_eq!(parse_name("expert.1.bias.x"), None);

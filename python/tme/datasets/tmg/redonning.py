@@ -27,11 +27,13 @@ __all__ = [
     "simulate_redonned",
 ]
 
-# Spawn keys of the second session's recording streams: (participant, _SESSION) and
-# (participant, _CALIBRATION); the teleoperation study keys (participant, 1) and
-# (participant, 2, task).
+# Spawn keys of the recording streams: the second session (participant, _SESSION),
+# its calibration recording (participant, _CALIBRATION) and the reference recording
+# of the first session (participant, _REFERENCE); the teleoperation study keys
+# (participant, 1) and (participant, 2, task).
 _SESSION = 3
 _CALIBRATION = 4
+_REFERENCE = 5
 
 #: A short recording after the re-donning, for recalibration: one contraction of
 #: each of the six movements (0.2 s ramps, 0.9 s held, 0.35 s at rest), 9.9 s.
@@ -178,7 +180,7 @@ def simulate_redonned(
 
 def simulate_calibration(
     participant: int,
-    donning: Donning,
+    donning: Donning | None,
     rate_hz: float = 20.0,
     random_state: Any = None,
     parameters: TMGParameters | None = None,
@@ -187,6 +189,10 @@ def simulate_calibration(
     """A short recording of the re-donned bracelet (the second session of
     :func:`simulate_redonned` with the same arguments and ``donning``), for
     recalibration: :data:`CALIBRATION_PROTOCOL` by default, from its own stream.
+
+    With ``donning=None``, the same protocol in the first session, the bracelet
+    where the training recording had it: the reference that a model keeps
+    (:func:`tme.recalibration.with_reference`), from a stream of its own.
 
     Examples
     --------
@@ -197,6 +203,9 @@ def simulate_calibration(
     (9.9, 6)
     """
     anatomy, root = _forearm(participant, random_state, parameters, protocol.movements)
+    if donning is None:
+        stream = _stream(root, participant, _REFERENCE)
+        return simulate_recording(anatomy, protocol, rate_hz, stream)
     stream = _stream(root, participant, _CALIBRATION)
     return simulate_recording(redon(anatomy, donning), protocol, rate_hz, stream)
 

@@ -1,7 +1,9 @@
 """Recalibration on re-donned sessions: each method trained on one session and
 tested on the transitions of the same session, of a second session with the
 bracelet re-donned as it is, and of that session after recalibration from its
-9.9 s calibration recording (docs/adaptation.md).
+9.9 s calibration recording: by registration against the training recording, by
+registration against the same short recording made in the first session, and by
+the model's own error (docs/adaptation.md).
 
 Run ``python -m tme.experiments.tmg.adaptation --help``.
 """
@@ -28,7 +30,7 @@ from ...files import write_atomic
 from ...io import read_model
 from ...loading import from_model_file
 from ...parallel import iter_tasks
-from ...recalibration import recalibrate
+from ...recalibration import recalibrate, with_reference
 from ..common import rmse
 from .methods import ParticipantData, cv_groups, fit_estimator
 from .settings import TmgSettings
@@ -38,6 +40,16 @@ __all__ = ["ADAPTED_METHODS", "adaptation_table", "run_adaptation"]
 #: Methods whose models recalibration adapts.
 ADAPTED_METHODS = ("RR", "TME")
 _FRAME = (N_ALONG, N_AROUND)
+_COLUMNS = (
+    "same_session",
+    "redonned",
+    "recalibrated",
+    "recalibrated_by_reference",
+    "recalibrated_by_error",
+)
+#: The longest delay of the cue tried for a recording's patterns (seconds): the
+#: participant's reaction, the contraction's rise and the 1 Hz low-pass.
+MAX_DELAY_S = 1.5
 
 
 def _inputs(method: str, frames: NDArray) -> NDArray:
@@ -48,6 +60,7 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
     """Every method of ``methods`` for participant ``p`` (one joblib task)."""
     first, second, donning = simulate_redonned(p, s.rate_hz, s.seed, s.parameters)
     cal = simulate_calibration(p, donning, s.rate_hz, s.seed, s.parameters)
+    ref = simulate_calibration(p, None, s.rate_hz, s.seed, s.parameters)
     x1 = preprocess(first, center=False)
     mean = x1.mean(axis=0)  # a model in use centres with what it was trained on
     plateau = first.phase != "transition"
@@ -65,13 +78,33 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
     x2 = (preprocess(second, center=False)[t2] - mean) / scale
     y2 = second.stimulus[t2]
     x_cal = (preprocess(cal, center=False) - mean) / scale
+    x_ref = (preprocess(ref, center=False) - mean) / scale
+    delay = round(MAX_DELAY_S * s.rate_hz)
     rows = []
     for method in methods:
         fitted = fit_estimator(method, data, s)
         est = fitted.estimator
         frame = _FRAME if method == "RR" else None
-        adapted_bytes, found = recalibrate(est, x_cal, cal.stimulus, frame_shape=frame)
+        x_train = (x1 - mean) / scale  # every sample of the training recording
+        kept = with_reference(est, x_train, first.stimulus, frame, delay)
+        adapted_bytes, found = recalibrate(
+            kept, x_cal, cal.stimulus, frame_shape=frame, max_delay=delay
+        )
         adapted = from_model_file(read_model(adapted_bytes))
+        short = with_reference(est, x_ref, ref.stimulus, frame, delay)
+        by_reference, found_by_reference = recalibrate(
+            short,
+            x_cal,
+            cal.stimulus,
+            frame_shape=frame,
+            max_delay=delay,
+            fit_gain=True,
+        )
+        adapted_by_reference = from_model_file(read_model(by_reference))
+        by_error, found_by_error = recalibrate(
+            est, x_cal, cal.stimulus, frame_shape=frame, method="prediction"
+        )
+        adapted_by_error = from_model_file(read_model(by_error))
         rows.append(
             {
                 "participant": p,
@@ -81,8 +114,16 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
                 ),
                 "redonned": rmse(est.predict(_inputs(method, x2)), y2),
                 "recalibrated": rmse(adapted.predict(_inputs(method, x2)), y2),
+                "recalibrated_by_reference": rmse(
+                    adapted_by_reference.predict(_inputs(method, x2)), y2
+                ),
+                "recalibrated_by_error": rmse(
+                    adapted_by_error.predict(_inputs(method, x2)), y2
+                ),
                 "donning": donning._asdict(),
                 "found": asdict(found),
+                "found_by_reference": asdict(found_by_reference),
+                "found_by_error": asdict(found_by_error),
                 "hyperparameters": fitted.hyperparameters,
             }
         )
@@ -110,9 +151,12 @@ def run_adaptation(
     -------
     list of dict
         Per participant and method: the test RMSE on the transitions of the same
-        session, of the re-donned session and of the re-donned session after
-        recalibration; the donning; what recalibration found; the chosen
-        hyperparameters.
+        session, of the re-donned session, and of the re-donned session after
+        recalibration by registration against the training recording
+        (``recalibrated``), against the short protocol recorded in the first
+        session (``recalibrated_by_reference``, with the gain fitted) and by the
+        model's error (``recalibrated_by_error``); the donning; what each
+        recalibration found; the chosen hyperparameters.
     """
     s = TmgSettings() if settings is None else settings
     unknown = [m for m in methods if m not in ADAPTED_METHODS]
@@ -124,16 +168,18 @@ def run_adaptation(
 
 def adaptation_table(rows: list[dict[str, Any]]) -> str:
     """Mean +- s.d. (ddof = 1) over participants of each RMSE, and the ratio of
-    the recalibrated to the same-session RMSE, per method, as markdown."""
+    the recalibrated (by registration) to the same-session RMSE, per method, as
+    markdown."""
     lines = [
-        "| method | same session | re-donned | re-donned, recalibrated | "
-        "recalibrated / same session |",
-        "| --- | --- | --- | --- | --- |",
+        "| method | same session | re-donned | registration on the training "
+        "recording | registration on a short reference | model error | "
+        "registration on training / same session |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
         cells = []
-        for key in ("same_session", "redonned", "recalibrated"):
+        for key in _COLUMNS:
             v = np.array([r[key] for r in mine])
             sd = float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
             cells.append(f"{v.mean():.4f} +- {sd:.4f}")
