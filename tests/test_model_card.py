@@ -132,3 +132,19 @@ def test_stored_strings_cannot_forge_lines_of_the_text_card(tmp_path, capsys):
 def test_the_card_says_whether_the_file_stores_covariances(tmp_path, capsys):
     assert card_of(fitted("tme").save(tmp_path / "a.tme"), capsys)["covariances"]
     assert not card_of(fitted("tlr").save(tmp_path / "b.tme"), capsys)["covariances"]
+
+
+def test_the_card_says_whether_the_file_keeps_a_reference(tmp_path, capsys):
+    from tme.recalibration import with_reference
+
+    est = fitted("trr")
+    plain = card_of(est.save(tmp_path / "a.tme"), capsys)
+    assert plain["reference"] is False
+    cue = np.vstack([np.zeros((5, 1)), np.ones((5, 1)), np.zeros((5, 1))])
+    frames = np.random.default_rng(1).normal(size=(15, 3, 4)) + cue[:, :, None]
+    path = tmp_path / "b.tme"
+    path.write_bytes(with_reference(est, frames, cue))
+    kept = card_of(path, capsys)
+    # kept, and not counted among the parameters
+    assert kept["reference"] is True
+    assert kept["parameters"] == plain["parameters"]

@@ -1,6 +1,6 @@
-"""The ``tme`` command line: model files (fit, predict, inspect, bench, export), the
-demo and the paper's experiments; a failure caused by the user is one line and exit
-status 2."""
+"""The ``tme`` command line: model files (fit, predict, inspect, bench, export,
+calibrate), the demo and the paper's experiments; a failure caused by the user is
+one line and exit status 2."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 from .. import __version__
 from ..exceptions import TmeError
+from .calibrate import add_calibrate_command
 from .experiments import add_experiment_commands
 from .export import add_export_command
 from .models import add_model_commands
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_experiment_commands(sub)
     add_model_commands(sub)
     add_export_command(sub)
+    add_calibrate_command(sub)
     return parser
 
 

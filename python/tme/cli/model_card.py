@@ -33,8 +33,15 @@ KNOWN_KEYS = {
 
 
 def parameter_count(m: io.ModelFile) -> int:
-    """Stored parameters: every factor entry, bias and covariance entry."""
-    return int(sum(t.size for name, t in m.tensors.items() if name != "input.mean"))
+    """Stored parameters: every factor entry, bias and covariance entry (not the
+    centring, nor a reference recording)."""
+    return int(
+        sum(
+            t.size
+            for name, t in m.tensors.items()
+            if name != "input.mean" and not name.startswith("reference.")
+        )
+    )
 
 
 def model_card(m: io.ModelFile, path: str, size: int) -> dict[str, Any]:
@@ -54,7 +61,7 @@ def model_card(m: io.ModelFile, path: str, size: int) -> dict[str, Any]:
     dict
         ``kind``, shapes, ``ranks``, ``parameters``, ``dense_weights``,
         ``covariances`` (whether the file stores any: tme always, trr optionally),
-        ``digest``
+        ``reference`` (whether it keeps a reference recording), ``digest``
         (None for a file written before the digest existed) and ``integrity``,
         ``params``, ``n_iter``, ``target_ndim``, ``fit`` (tme: ``converged``,
         ``init``, ``log_likelihood``), ``classes`` (tlr) and ``other_metadata``;
@@ -99,6 +106,7 @@ def model_card(m: io.ModelFile, path: str, size: int) -> dict[str, Any]:
         "dense_weights": [p, columns],
         "centred": "input.mean" in m.tensors,
         "covariances": any(name.endswith(".covariance") for name in m.tensors),
+        "reference": "reference.rest" in m.tensors,
         "digest": digest,
         "integrity": (
             "digest verified"
