@@ -25,6 +25,7 @@ def base_config(**changes) -> dict:
             "initial_posture": 0.0,
         },
         "holding": {"enabled": True, "release_threshold": 0.3},
+        "novelty": {"enabled": False, "fallback": False, "threshold_scale": 1.0},
     }
     cfg.update(copy.deepcopy(changes))
     return cfg

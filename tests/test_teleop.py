@@ -112,7 +112,12 @@ class SpecController:
         self.mapper.reset()
         self.zi = None
         self.activations = np.zeros(self.predictor.prediction_len)
-        self.stats = {"steps": 0, "invalid_inputs": 0, "failed_predictions": 0}
+        self.stats = {
+            "steps": 0,
+            "invalid_inputs": 0,
+            "failed_predictions": 0,
+            "novel_inputs": 0,
+        }
 
     def step(self, frame, contact: bool = False):
         x = np.asarray(frame, dtype=float).reshape(1, -1)

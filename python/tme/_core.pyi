@@ -24,6 +24,7 @@ __all__ = [
 ]
 
 __version__: str
+FLAG_NOVEL_INPUT: int
 
 def version() -> str:
     """Version of the compiled core (equals the Python package version)."""
@@ -123,6 +124,7 @@ class _ControlStats(TypedDict):
     steps: int
     invalid_inputs: int
     failed_predictions: int
+    novel_inputs: int
 
 @final
 class ControlConfig:
@@ -172,6 +174,10 @@ class Command:
     @property
     def valid(self) -> bool:
         """Whether the command comes from a valid frame and prediction."""
+
+    @property
+    def flags(self) -> int:
+        """What the controller reports of the step, as bits (`FLAG_NOVEL_INPUT`)."""
 
     def __eq__(self, other: object, /) -> bool: ...
     __hash__: ClassVar[None]  # type: ignore[assignment]
@@ -253,7 +259,11 @@ class Controller:
 
     @property
     def stats(self) -> _ControlStats:
-        """Counts of steps, invalid inputs and failed predictions."""
+        """Counts of steps, invalid inputs, failed predictions and novel inputs."""
+
+    @property
+    def novelty_score(self) -> float:
+        """The novelty score of the last valid frame's input (NaN if none)."""
 
     @property
     def config(self) -> ControlConfig:

@@ -19,7 +19,9 @@ This module adds what is Python's to do: a dict configuration becomes JSON text
   wrong size or with NaN/Inf, or a failed prediction, gives the safe command
   (``valid=False``: zero velocity and rate, posture and hold state kept) and is
   counted in :attr:`Controller.stats`; it never raises for a bad value.
-- :class:`Command`: one step's result.
+- :class:`Command`: one step's result; its ``flags`` has the bit
+  :data:`FLAG_NOVEL_INPUT` when the input scored above the model's novelty
+  threshold (the configuration's ``novelty`` guard, :mod:`tme.novelty`).
 
 See ``docs/control.md`` for the equations, every configuration key and the
 measured latencies.
@@ -74,7 +76,7 @@ A bad frame does not raise: it gives the safe command and is counted:
 >>> cmd.valid, cmd.arm_velocity, cmd.hand_rate
 (False, 0.0, 0.0)
 >>> ctrl.stats
-{'steps': 5, 'invalid_inputs': 1, 'failed_predictions': 0}
+{'steps': 5, 'invalid_inputs': 1, 'failed_predictions': 0, 'novel_inputs': 0}
 
 Configuration errors name the key, the expected and the found value:
 
@@ -109,7 +111,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._core import Command
+from ._core import FLAG_NOVEL_INPUT, Command
 from .exceptions import ConfigError
 
 #: Most channels a filter may have: tme_core's ``limits::MAX_INPUTS`` (a model's
@@ -518,7 +520,7 @@ class Controller(_core.Controller):
     >>> all(c.valid for c in commands), ctrl.step(X[0, :1]).valid
     (True, False)
     >>> ctrl.stats
-    {'steps': 11, 'invalid_inputs': 1, 'failed_predictions': 0}
+    {'steps': 11, 'invalid_inputs': 1, 'failed_predictions': 0, 'novel_inputs': 0}
     """
 
     __slots__ = ()
@@ -636,6 +638,7 @@ class LowPassFilter:
 
 
 __all__ = [
+    "FLAG_NOVEL_INPUT",
     "MAX_CHANNELS",
     "Command",
     "CommandMapper",

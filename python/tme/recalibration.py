@@ -317,9 +317,9 @@ def shifted_model_bytes(
     -------
     bytes
         A model file of the same kind, ranks and size; its metadata key
-        ``recalibration`` records the move (JSON). A reference recording of
-        ``model`` is not kept: it is in the old sensor's place (recalibrate the
-        original file again after another move).
+        ``recalibration`` records the move (JSON). A reference recording or a
+        novelty score of ``model`` is not kept: each describes the sensor before
+        the move (recalibrate the original file again after another move).
     """
     model_ = _as_model(model, frame_shape)
     m = model_.file
@@ -342,7 +342,12 @@ def shifted_model_bytes(
             f"the offset must have {m.n_outputs} values, one per output; found "
             f"{offset.shape}"
         )
-    tensors = {k: v for k, v in m.tensors.items() if not k.startswith("reference.")}
+    # A reference or a novelty score describes the sensor before the move: not kept.
+    tensors = {
+        k: v
+        for k, v in m.tensors.items()
+        if not k.startswith(("reference.", "novelty."))
+    }
     groups = [f"expert.{k}" for k in range(max(m.n_experts, 1))]
     if "gate.bias" in tensors:
         groups.append("gate")

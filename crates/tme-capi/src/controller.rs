@@ -15,6 +15,9 @@ pub const TME_HOLD_FREE: i32 = 0;
 pub const TME_HOLD_HOLDING: i32 = 1;
 /// `TmeCommand.hold`: the grasp is being released.
 pub const TME_HOLD_RELEASING: i32 = 2;
+/// `TmeCommand.flags` bit: the step's input scored above the model's novelty
+/// threshold (the safe command when the configuration's `novelty.fallback` is on).
+pub const TME_FLAG_NOVEL_INPUT: u32 = 1;
 
 /// A control loop (input filter, predictor, command mapping with holding assistance).
 /// Opaque: create it with `tme_controller_new`, free it with `tme_controller_free`.
@@ -27,7 +30,8 @@ pub struct TmeController {
 ///
 /// `hold` is 0 free, 1 holding, 2 releasing (`TME_HOLD_*`); `valid` is 1 when the command
 /// comes from a valid frame and prediction, 0 for the safe command (zero `arm_velocity`
-/// and `hand_rate`, `hand_posture` and `hold` kept); `flags` is 0 (reserved).
+/// and `hand_rate`, `hand_posture` and `hold` kept); `flags` holds the controller's
+/// reports as bits (`TME_FLAG_NOVEL_INPUT`; the other bits are reserved, 0).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TmeCommand {
@@ -41,7 +45,8 @@ pub struct TmeCommand {
     pub hold: i32,
     /// 1 when the command comes from a valid frame and prediction, 0 otherwise.
     pub valid: i32,
-    /// Reserved, 0.
+    /// Bits: `TME_FLAG_NOVEL_INPUT` when the input scored above the model's novelty
+    /// threshold (docs/control.md); the other bits reserved, 0.
     pub flags: u32,
 }
 
@@ -68,7 +73,7 @@ impl TmeCommand {
                 HoldState::Releasing => TME_HOLD_RELEASING,
             },
             valid: i32::from(c.valid),
-            flags: 0,
+            flags: c.flags,
         }
     }
 }
@@ -230,6 +235,7 @@ pub unsafe extern "C" fn tme_controller_free(c: *mut TmeController) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tme_core::control::FLAG_NOVEL_INPUT;
 
     #[test]
     fn hold_codes_match_the_core_states() {
@@ -239,11 +245,13 @@ mod tests {
             hand_posture: 3.0,
             hold,
             valid: true,
+            flags: FLAG_NOVEL_INPUT,
         };
         let c = TmeCommand::from_core(command(HoldState::Releasing));
-        assert_eq!((c.hold, c.valid, c.flags), (2, 1, 0));
+        assert_eq!((c.hold, c.valid, c.flags), (2, 1, TME_FLAG_NOVEL_INPUT));
         assert_eq!(TmeCommand::from_core(command(HoldState::Holding)).hold, 1);
         assert_eq!(TmeCommand::from_core(command(HoldState::Free)).hold, 0);
+        assert_eq!(TME_FLAG_NOVEL_INPUT, FLAG_NOVEL_INPUT); // a literal, for cbindgen
         assert_eq!(
             (c.arm_velocity, c.hand_rate, c.hand_posture),
             (1.0, 2.0, 3.0)

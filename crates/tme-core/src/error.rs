@@ -269,6 +269,9 @@ pub enum FormatErrorKind {
     Covariance,
     /// The tensors and metadata do not match the digest the file records.
     DigestMismatch,
+    /// A value that must be positive is not (a variance or the threshold of the
+    /// novelty score).
+    NotPositive,
 }
 
 impl FormatErrorKind {
@@ -297,6 +300,7 @@ impl FormatErrorKind {
             FormatErrorKind::TooLarge => "too_large",
             FormatErrorKind::Covariance => "covariance",
             FormatErrorKind::DigestMismatch => "digest_mismatch",
+            FormatErrorKind::NotPositive => "not_positive",
         }
     }
 }

@@ -97,7 +97,7 @@ pub use error::{Error, FormatError, FormatErrorKind, Length};
 pub use format::{check_model_size, content_digest, read_file as read_model_file, seal, ModelFile};
 pub use kernel::Kernel;
 pub use model::Model;
-pub use parts::{CpFactors, Expert, Gate, ModelKind, Reference};
+pub use parts::{CpFactors, Expert, Gate, ModelKind, Novelty, Reference};
 pub use predict::{Parallelism, Predictor};
 
 /// The version of this crate, as written in its Cargo.toml.

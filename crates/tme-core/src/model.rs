@@ -11,7 +11,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use crate::error::Error;
 use crate::format::{self, ModelFile};
 use crate::kernel::{round_up, AlignedBuf, LANES_F32, LANES_F64};
-use crate::parts::{CpFactors, Expert, Gate, ModelKind};
+use crate::parts::{CpFactors, Expert, Gate, ModelKind, Novelty};
 
 /// The folded form used for prediction: one weight matrix W (P x C) for gate and
 /// experts, gate columns first (K), then expert k's output j at K + k*D_out + j.
@@ -47,6 +47,7 @@ pub struct Model {
     input_mean: Option<Vec<f64>>,
     gate: Option<Gate>,
     experts: Vec<Expert>,
+    novelty: Option<Novelty>,
     metadata: BTreeMap<String, String>,
     pub(crate) dense: Dense,
 }
@@ -97,6 +98,7 @@ impl Model {
             input_mean: file.input_mean,
             gate: file.gate,
             experts: file.experts,
+            novelty: file.novelty,
             metadata: file.metadata,
             dense,
         }
@@ -133,6 +135,11 @@ impl Model {
             ModelKind::Tlr => self.n_experts,
             _ => self.n_outputs,
         }
+    }
+
+    /// The novelty score of the inputs, if the file keeps one (docs/format.md).
+    pub fn novelty(&self) -> Option<&Novelty> {
+        self.novelty.as_ref()
     }
 
     /// The input centering m (flattened, length P), if the file has `input.mean`.

@@ -203,6 +203,89 @@ impl Reference {
     }
 }
 
+/// A low-rank Gaussian of the model's training inputs, for an input-novelty score
+/// (docs/format.md, "Novelty score"): `q` orthonormal directions `u_i` of the centred
+/// inputs with their variances `lambda_i`, the variance `sigma2` left in every other
+/// direction, and the score's quantile on the training inputs. Prediction does not use
+/// it; the controller may (docs/control.md).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Novelty {
+    basis: Vec<f64>,
+    variance: Vec<f64>,
+    residual: f64,
+    threshold: f64,
+}
+
+impl Novelty {
+    pub(crate) fn new(
+        basis: Vec<f64>,
+        variance: Vec<f64>,
+        residual: f64,
+        threshold: f64,
+    ) -> Novelty {
+        Novelty {
+            basis,
+            variance,
+            residual,
+            threshold,
+        }
+    }
+
+    /// The number q of directions.
+    pub fn n_components(&self) -> usize {
+        self.variance.len()
+    }
+
+    /// The directions, (q, P) row-major.
+    pub fn basis(&self) -> &[f64] {
+        &self.basis
+    }
+
+    /// Their variances lambda_i (q values, > 0).
+    pub fn variance(&self) -> &[f64] {
+        &self.variance
+    }
+
+    /// The variance sigma2 in every other direction (> 0).
+    pub fn residual(&self) -> f64 {
+        self.residual
+    }
+
+    /// The score's quantile on the training inputs (> 0): a score above it is novel.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    /// The score of one input `x` (length P), centred on `mean` (zeros if `None`):
+    /// `sum_i (u_i . z)^2 / lambda_i + (|z|^2 - sum_i (u_i . z)^2) / sigma2`, z = x - m,
+    /// the squared Mahalanobis distance under the low-rank Gaussian. O(q P), no
+    /// allocation; the lengths are the caller's to match (shorter ones are cut).
+    pub fn score(&self, x: &[f64], mean: Option<&[f64]>) -> f64 {
+        let p = x.len();
+        let centred = |j: usize| match mean {
+            Some(m) => x[j] - m[j],
+            None => x[j],
+        };
+        let mut norm2 = 0.0;
+        for j in 0..p {
+            let z = centred(j);
+            norm2 += z * z;
+        }
+        let mut explained = 0.0;
+        let mut score = 0.0;
+        for (u, &lambda) in self.basis.chunks_exact(p.max(1)).zip(&self.variance) {
+            let mut dot = 0.0;
+            for (j, &uj) in u.iter().enumerate() {
+                dot += uj * centred(j);
+            }
+            explained += dot * dot;
+            score += dot * dot / lambda;
+        }
+        // rounding can take the remainder a little below zero
+        score + (norm2 - explained).max(0.0) / self.residual
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -212,3 +212,51 @@ fn control_steps_do_not_allocate() {
         }
     }
 }
+
+/// The novelty guard's score and flag (familiar and novel frames, flag only and with
+/// the fallback): no allocation either.
+#[test]
+fn the_novelty_guard_does_not_allocate() {
+    use tme_testkit::f64_tensor;
+    let spec = Spec {
+        input_shape: vec![8, 40],
+        n_experts: 6,
+        n_outputs: 6,
+        expert_ranks: vec![2; 6],
+        ..Spec::small_tme()
+    };
+    let mut file = model_file(&spec);
+    let mut rng = Rng::new(9);
+    file.push(f64_tensor("novelty.basis", &[8, 8, 40], &rng.vec(8 * 320)));
+    file.push(f64_tensor("novelty.variance", &[8], &[2.0; 8]));
+    file.push(f64_tensor("novelty.residual", &[1], &[1.0]));
+    file.push(f64_tensor("novelty.threshold", &[1], &[400.0]));
+    let model = Model::from_bytes(&file.to_bytes()).unwrap();
+    let frames: Vec<Vec<f64>> = (0..64)
+        .map(|i| {
+            let scale = if i % 2 == 0 { 0.01 } else { 100.0 };
+            rng.vec(320).iter().map(|v| v * scale).collect()
+        })
+        .collect();
+    for fallback in [false, true] {
+        let config = ControlConfig::from_json(&format!(
+            r#"{{"rate_hz": 1000,
+                "arm": {{"forward": {{"output": 0, "threshold": 0.2, "gain": 0.5}},
+                        "backward": {{"output": 1, "threshold": 0.2, "gain": 0.5}},
+                        "max_velocity": 0.25}},
+                "hand": {{"close": {{"output": 2, "threshold": 0.2, "gain": 10}},
+                         "open": {{"output": 3, "threshold": 0.2, "gain": 10}},
+                         "max_rate": 20}},
+                "novelty": {{"fallback": {fallback}}}}}"#
+        ))
+        .unwrap();
+        let mut controller = Controller::new(model.clone(), config).unwrap();
+        let before = allocations();
+        for i in 0..5_000 {
+            controller.step(&frames[i % frames.len()], false);
+        }
+        assert_eq!(allocations() - before, 0);
+        let novel = controller.stats().novel_inputs;
+        assert!(novel > 0 && novel < 5_000, "{novel}");
+    }
+}

@@ -570,6 +570,7 @@ fn bad_activations_give_the_safe_command() {
                 hand_posture: good.hand_posture,
                 hold: HoldState::Holding,
                 valid: false,
+                flags: 0,
             },
             "{bad:?}"
         );

@@ -178,15 +178,26 @@ impl Command {
         self.inner.valid
     }
 
+    /// What the controller reports of the step, as bits.
+    ///
+    /// `tme.control.FLAG_NOVEL_INPUT` (1): the input scored above the model's novelty
+    /// threshold. 0 otherwise.
+    #[getter]
+    fn flags(&self) -> u32 {
+        self.inner.flags
+    }
+
     fn __repr__(&self) -> String {
         let c = &self.inner;
         format!(
-            "Command(arm_velocity={:?}, hand_rate={:?}, hand_posture={:?}, hold='{}', valid={})",
+            "Command(arm_velocity={:?}, hand_rate={:?}, hand_posture={:?}, hold='{}', \
+             valid={}, flags={})",
             c.arm_velocity,
             c.hand_rate,
             c.hand_posture,
             c.hold.as_str(),
-            if c.valid { "True" } else { "False" }
+            if c.valid { "True" } else { "False" },
+            c.flags
         )
     }
 }
@@ -469,10 +480,10 @@ impl Controller {
         PyArray1::from_vec(py, activations)
     }
 
-    /// Counts of steps, invalid inputs and failed predictions.
+    /// Counts of steps, invalid inputs, failed predictions and novel inputs.
     ///
-    /// `steps`, `invalid_inputs` and `failed_predictions`, since construction or the
-    /// last `reset`.
+    /// `steps`, `invalid_inputs`, `failed_predictions` and `novel_inputs`, since
+    /// construction or the last `reset`.
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = lock(&self.inner).stats();
@@ -480,7 +491,16 @@ impl Controller {
         d.set_item("steps", s.steps)?;
         d.set_item("invalid_inputs", s.invalid_inputs)?;
         d.set_item("failed_predictions", s.failed_predictions)?;
+        d.set_item("novel_inputs", s.novel_inputs)?;
         Ok(d)
+    }
+
+    /// The novelty score of the last valid frame's input.
+    ///
+    /// NaN before the first one, or when the configuration's novelty guard is off.
+    #[getter]
+    fn novelty_score(&self) -> f64 {
+        lock(&self.inner).novelty_score()
     }
 
     /// The configuration.

@@ -63,6 +63,24 @@ fn to_dict<'py>(py: Python<'py>, file: &ModelFile) -> PyResult<Bound<'py, PyDict
         let patterns = array(py, reference.patterns(), &patterns_shape)?;
         tensors.set_item("reference.patterns", patterns)?;
     }
+    if let Some(novelty) = file.novelty() {
+        let q = novelty.n_components();
+        let mut basis_shape = vec![q];
+        basis_shape.extend_from_slice(shape);
+        tensors.set_item("novelty.basis", array(py, novelty.basis(), &basis_shape)?)?;
+        tensors.set_item(
+            "novelty.variance",
+            PyArray1::from_slice(py, novelty.variance()),
+        )?;
+        tensors.set_item(
+            "novelty.residual",
+            PyArray1::from_slice(py, &[novelty.residual()]),
+        )?;
+        tensors.set_item(
+            "novelty.threshold",
+            PyArray1::from_slice(py, &[novelty.threshold()]),
+        )?;
+    }
     let metadata = PyDict::new(py);
     for (key, value) in file.metadata() {
         metadata.set_item(key, value)?;

@@ -87,8 +87,23 @@ pub struct HoldingConfig {
     pub release_threshold: f64,
 }
 
+/// The input-novelty guard: every step's input is scored under the novelty score
+/// the model file keeps (`novelty.*`, docs/format.md) and flagged
+/// ([`FLAG_NOVEL_INPUT`](super::FLAG_NOVEL_INPUT)) above the file's threshold times
+/// `threshold_scale`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoveltyConfig {
+    /// Whether inputs are scored (key omitted or `null`: not; `enabled` defaults to
+    /// true in an object). Needs a model file with a novelty score.
+    pub enabled: bool,
+    /// Give the safe command while the input is novel (default false: flag only).
+    pub fallback: bool,
+    /// Multiplies the file's threshold (in (0, 1e6]; default 1).
+    pub threshold_scale: f64,
+}
+
 /// A validated control configuration: loop rate, filter, input scale, arm and hand
-/// channels, holding assistance.
+/// channels, holding assistance, input-novelty guard.
 ///
 /// Read it with [`from_json`](ControlConfig::from_json) or [`load`](ControlConfig::load);
 /// the fields are public, and a configuration changed in code is checked again
@@ -139,9 +154,19 @@ pub struct ControlConfig {
     pub hand: HandConfig,
     /// Holding assistance (key omitted or `null`: disabled).
     pub holding: HoldingConfig,
+    /// The input-novelty guard (key omitted or `null`: disabled).
+    pub novelty: NoveltyConfig,
 }
 
-const TOP_KEYS: [&str; 6] = ["rate_hz", "filter", "input_scale", "arm", "hand", "holding"];
+const TOP_KEYS: [&str; 7] = [
+    "rate_hz",
+    "filter",
+    "input_scale",
+    "arm",
+    "hand",
+    "holding",
+    "novelty",
+];
 const CHANNEL_KEYS: [&str; 3] = ["output", "threshold", "gain"];
 
 fn channel(parent: &Object<'_>, key: &str) -> Result<ChannelConfig, Error> {
@@ -315,9 +340,15 @@ impl ControlConfig {
             format!("    \"initial_posture\": {}", n(hand.initial_posture)),
             "  },".to_string(),
             format!(
-                "  \"holding\": {{\"enabled\": {}, \"release_threshold\": {}}}",
+                "  \"holding\": {{\"enabled\": {}, \"release_threshold\": {}}},",
                 holding.enabled,
                 n(holding.release_threshold)
+            ),
+            format!(
+                "  \"novelty\": {{\"enabled\": {}, \"fallback\": {}, \"threshold_scale\": {}}}",
+                self.novelty.enabled,
+                self.novelty.fallback,
+                n(self.novelty.threshold_scale)
             ),
             "}".to_string(),
         ]
@@ -380,6 +411,22 @@ impl ControlConfig {
                 }
             }
         };
+        let novelty = match top.get("novelty") {
+            None => NoveltyConfig {
+                enabled: false,
+                fallback: false,
+                threshold_scale: 1.0,
+            },
+            Some(v) => {
+                let keys = ["enabled", "fallback", "threshold_scale"];
+                let o = Object::new(v, top.key("novelty"), &keys)?;
+                NoveltyConfig {
+                    enabled: o.boolean_or("enabled", true)?,
+                    fallback: o.boolean_or("fallback", false)?,
+                    threshold_scale: o.number_or("threshold_scale", 1.0)?,
+                }
+            }
+        };
         Ok(ControlConfig {
             rate_hz,
             filter,
@@ -387,6 +434,7 @@ impl ControlConfig {
             arm,
             hand,
             holding,
+            novelty,
         })
     }
 
@@ -394,8 +442,8 @@ impl ControlConfig {
     /// input_scale finite and > 0, cutoff_hz in (0, rate_hz / 2), thresholds in
     /// [-1e6, 1e6], gains in [0, 1e6], max_velocity and max_rate in (0, 1e6],
     /// posture_min < posture_max (both in [-1e6, 1e6]), initial_posture within them,
-    /// release_threshold in [hand.open.threshold, 1e6], and the four channels on four
-    /// distinct outputs (1e6 is [`MAX_MAGNITUDE`]). [`from_json`](ControlConfig::from_json) and every
+    /// release_threshold in [hand.open.threshold, 1e6], novelty.threshold_scale in
+    /// (0, 1e6], and the four channels on four distinct outputs (1e6 is [`MAX_MAGNITUDE`]). [`from_json`](ControlConfig::from_json) and every
     /// constructor taking a configuration call it.
     pub fn validate(&self) -> Result<(), Error> {
         check_rate("rate_hz", self.rate_hz)?;
@@ -449,6 +497,7 @@ impl ControlConfig {
                 num(release),
             ));
         }
+        positive_bounded("novelty.threshold_scale", self.novelty.threshold_scale)?;
         for (i, (path, c)) in channels.iter().enumerate() {
             if let Some((other, _)) = channels[..i].iter().find(|(_, o)| o.output == c.output) {
                 return Err(Error::config(
@@ -462,8 +511,17 @@ impl ControlConfig {
     }
 
     /// Checks the configuration against a model: every channel's output must be below
-    /// the model's n_outputs (a tlr classifier has none).
+    /// the model's n_outputs (a tlr classifier has none), and the novelty guard needs
+    /// a model file with a novelty score.
     pub fn check_model(&self, model: &Model) -> Result<(), Error> {
+        if self.novelty.enabled && model.novelty().is_none() {
+            return Err(Error::config(
+                "novelty.enabled",
+                "a model file with a novelty score (tme.novelty.with_novelty) or \
+                 `\"novelty\": null`",
+                "true, for a model file without one",
+            ));
+        }
         let n = model.n_outputs();
         for (path, c) in self.channels() {
             if c.output >= n {

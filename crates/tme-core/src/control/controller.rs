@@ -9,7 +9,7 @@ use crate::predict::Predictor;
 
 use super::config::ControlConfig;
 use super::filter::LowPass;
-use super::mapper::{Command, CommandMapper};
+use super::mapper::{Command, CommandMapper, FLAG_NOVEL_INPUT};
 use super::scale_into;
 
 /// What a [`Controller`] has seen since it was built or reset.
@@ -22,6 +22,9 @@ pub struct ControlStats {
     /// Valid frames whose filtering or prediction failed (a result out of the
     /// floating-point range) or whose activations could not be mapped.
     pub failed_predictions: u64,
+    /// Valid frames whose input scored above the novelty threshold (flagged
+    /// [`FLAG_NOVEL_INPUT`]; the safe command with the guard's fallback on).
+    pub novel_inputs: u64,
 }
 
 /// The whole control loop body: [`LowPass`] filter (optional), input scale,
@@ -70,6 +73,9 @@ pub struct Controller {
     /// The prediction of the current step, swapped with `activations` once the
     /// mapper has accepted it.
     predicted: Vec<f64>,
+    /// The novelty score of the last valid frame (NaN before one, or when the
+    /// guard is off).
+    novelty_score: f64,
     stats: ControlStats,
 }
 
@@ -117,6 +123,7 @@ impl Controller {
             input: vec![0.0; p],
             activations: vec![0.0; model.prediction_len()],
             predicted: vec![0.0; model.prediction_len()],
+            novelty_score: f64::NAN,
             stats: ControlStats::default(),
             predictor,
         })
@@ -164,15 +171,40 @@ impl Controller {
                 return self.mapper.held();
             }
         }
+        let mut flags = 0;
+        if self.config.novelty.enabled {
+            // check_model made sure the model has a score
+            if let Some(novelty) = self.predictor.model().novelty() {
+                let mean = self.predictor.model().input_mean();
+                self.novelty_score = novelty.score(&self.input, mean);
+                // NaN (an overflow) is novel too
+                if !(self.novelty_score
+                    <= novelty.threshold() * self.config.novelty.threshold_scale)
+                {
+                    flags |= FLAG_NOVEL_INPUT;
+                    self.stats.novel_inputs += 1;
+                    if self.config.novelty.fallback {
+                        return Command {
+                            flags,
+                            ..self.mapper.held()
+                        };
+                    }
+                }
+            }
+        }
         if self
             .predictor
             .predict(&self.input, &mut self.predicted)
             .is_err()
         {
             self.stats.failed_predictions += 1;
-            return self.mapper.held();
+            return Command {
+                flags,
+                ..self.mapper.held()
+            };
         }
-        let command = self.mapper.step(&self.predicted, contact);
+        let mut command = self.mapper.step(&self.predicted, contact);
+        command.flags = flags;
         if command.valid {
             // Keep this prediction (a swap of the two buffers: no copy, no allocation).
             std::mem::swap(&mut self.activations, &mut self.predicted);
@@ -180,6 +212,12 @@ impl Controller {
             self.stats.failed_predictions += 1;
         }
         command
+    }
+
+    /// The novelty score of the last valid frame's input (docs/control.md, "Input
+    /// novelty"); NaN before the first one, or when the guard is off.
+    pub fn novelty_score(&self) -> f64 {
+        self.novelty_score
     }
 
     /// The activations of the last successful step (length
@@ -190,7 +228,8 @@ impl Controller {
         &self.activations
     }
 
-    /// Steps, invalid inputs and failed predictions since construction or the last
+    /// Steps, invalid inputs, failed predictions and novel inputs since construction
+    /// or the last
     /// [`reset`](Controller::reset).
     pub fn stats(&self) -> ControlStats {
         self.stats
@@ -206,6 +245,7 @@ impl Controller {
         self.mapper.reset();
         self.input.fill(0.0);
         self.activations.fill(0.0);
+        self.novelty_score = f64::NAN;
         self.stats = ControlStats::default();
     }
 

@@ -39,10 +39,16 @@ impl fmt::Display for HoldState {
     }
 }
 
+/// [`Command::flags`] bit: the step's input scored above the model's novelty
+/// threshold (docs/control.md, "Input novelty"). With the novelty guard's fallback
+/// on, the command is then the safe one.
+pub const FLAG_NOVEL_INPUT: u32 = 1;
+
 /// One command for the robot, the result of one control step.
 ///
-/// When `valid` is false (a bad frame, a failed prediction) the command is the safe
-/// one: zero arm velocity, zero hand rate, the posture held, the hold state unchanged.
+/// When `valid` is false (a bad frame, a failed prediction, a novel input with the
+/// fallback on) the command is the safe one: zero arm velocity, zero hand rate, the
+/// posture held, the hold state unchanged.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Command {
     /// Arm velocity, in [-max_velocity, max_velocity] (positive: forward).
@@ -56,6 +62,9 @@ pub struct Command {
     pub hold: HoldState,
     /// Whether the command comes from a valid prediction.
     pub valid: bool,
+    /// What the controller reports of the step, as bits ([`FLAG_NOVEL_INPUT`]); 0
+    /// from the mapper itself.
+    pub flags: u32,
 }
 
 /// Maps activations to [`Command`]s: per-channel thresholds and gains, the arm
@@ -192,6 +201,7 @@ impl CommandMapper {
             hand_posture: self.posture,
             hold: self.hold,
             valid: true,
+            flags: 0,
         }
     }
 
@@ -203,6 +213,7 @@ impl CommandMapper {
             hand_posture: self.posture,
             hold: self.hold,
             valid: false,
+            flags: 0,
         }
     }
 

@@ -67,6 +67,10 @@
 //! | `holding` | `null` (disabled) | `null` or `{"enabled": b, "release_threshold": r}` |
 //! | `holding.enabled` | true | true or false |
 //! | `holding.release_threshold` | `hand.open.threshold` | in [`hand.open.threshold`, 1e6] |
+//! | `novelty` | `null` (disabled) | `null` or `{"enabled": b, "fallback": f, "threshold_scale": s}`; enabled needs a model file with a novelty score |
+//! | `novelty.enabled` | true | true or false |
+//! | `novelty.fallback` | false | true or false: the safe command while the input is novel |
+//! | `novelty.threshold_scale` | 1 | in (0, 1e6]: multiplies the file's threshold |
 //!
 //! The bound 1e6 is [`MAX_MAGNITUDE`]: far above any real setting, it keeps the
 //! mapping's arithmetic finite.
@@ -84,11 +88,11 @@ use crate::finite::{all_finite, first_non_finite};
 
 pub use config::{
     ArmConfig, ChannelConfig, ControlConfig, FilterConfig, HandConfig, HoldingConfig,
-    MAX_CONFIG_BYTES, MAX_MAGNITUDE, MAX_RATE_HZ, MIN_RATE_HZ,
+    NoveltyConfig, MAX_CONFIG_BYTES, MAX_MAGNITUDE, MAX_RATE_HZ, MIN_RATE_HZ,
 };
 pub use controller::{ControlStats, Controller};
 pub use filter::LowPass;
-pub use mapper::{Command, CommandMapper, HoldState};
+pub use mapper::{Command, CommandMapper, HoldState, FLAG_NOVEL_INPUT};
 
 /// out = scale * x in one pass with the finiteness check of x; false if x is not all
 /// finite (out then holds garbage). The lengths are equal (checked by the caller).

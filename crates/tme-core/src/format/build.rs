@@ -7,7 +7,7 @@ use super::names::Tensors;
 use super::size::check_load_work;
 use super::values::{check_covariance_shape, decode, read_covariance, read_factors, read_vector};
 use crate::error::{Error, FormatErrorKind as Kind};
-use crate::parts::{Expert, Gate, ModelKind, Reference};
+use crate::parts::{Expert, Gate, ModelKind, Novelty, Reference};
 
 /// The validated values of a file, in the file's layout.
 pub(super) struct Values {
@@ -17,6 +17,7 @@ pub(super) struct Values {
     /// K for tme, 1 for trr, none for tlr.
     pub(super) experts: Vec<Expert>,
     pub(super) reference: Option<Reference>,
+    pub(super) novelty: Option<Novelty>,
 }
 
 /// Checks every tensor against the declared model and decodes it: all shapes and ranks
@@ -116,12 +117,92 @@ pub(super) fn build(model: &DeclaredModel, tensors: Tensors<'_>) -> Result<Value
     }
 
     let reference = read_reference(model, &tensors)?;
+    let novelty = read_novelty(model, &tensors)?;
     Ok(Values {
         input_mean,
         gate,
         experts,
         reference,
+        novelty,
     })
+}
+
+/// The novelty score's four tensors (all or none): `novelty.basis` (q, then
+/// input_shape) with 1 <= q <= P, `novelty.variance` (q,), `novelty.residual` (1,) and
+/// `novelty.threshold` (1,), the last three positive.
+fn read_novelty(model: &DeclaredModel, tensors: &Tensors<'_>) -> Result<Option<Novelty>, Error> {
+    const NAMES: [&str; 4] = [
+        "novelty.basis",
+        "novelty.variance",
+        "novelty.residual",
+        "novelty.threshold",
+    ];
+    if tensors.novelty.iter().all(Option::is_none) {
+        return Ok(None);
+    }
+    let why = "novelty score (`novelty.basis`, `novelty.variance`, `novelty.residual` \
+               and `novelty.threshold` go together)";
+    let mut views = Vec::with_capacity(4);
+    for (view, name) in tensors.novelty.iter().zip(NAMES) {
+        views.push(view.as_ref().ok_or_else(|| missing(name, why))?);
+    }
+    let basis = views[0];
+    let q = basis.shape().first().copied().unwrap_or(0);
+    let mut expected = vec![q];
+    expected.extend_from_slice(&model.input_shape);
+    if q == 0 || q > model.n_inputs || basis.shape() != expected.as_slice() {
+        return Err(shape_error(
+            Kind::Shape,
+            NAMES[0],
+            format!(
+                "[q, {}] (q directions, 1 <= q <= {}, then input_shape)",
+                model
+                    .input_shape
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                model.n_inputs
+            ),
+            basis.shape(),
+        ));
+    }
+    for (view, name, len) in [
+        (views[1], NAMES[1], q),
+        (views[2], NAMES[2], 1),
+        (views[3], NAMES[3], 1),
+    ] {
+        if view.shape() != [len] {
+            return Err(shape_error(
+                Kind::Shape,
+                name,
+                format!("[{len}]"),
+                view.shape(),
+            ));
+        }
+    }
+    let values: Vec<Vec<f64>> = views
+        .iter()
+        .zip(NAMES)
+        .map(|(v, name)| decode(name, v))
+        .collect::<Result<_, _>>()?;
+    for (vals, name) in values.iter().zip(NAMES).skip(1) {
+        if let Some((i, &v)) = vals.iter().enumerate().find(|(_, &v)| v <= 0.0) {
+            return Err(Error::format(
+                Kind::NotPositive,
+                Some(name.to_string()),
+                format!("tensor `{name}`: expected values > 0, found {v} at element {i}"),
+            ));
+        }
+    }
+    let mut values = values.into_iter();
+    let (basis, variance) = (
+        values.next().unwrap_or_default(),
+        values.next().unwrap_or_default(),
+    );
+    let residual = values.next().unwrap_or_default()[0];
+    let threshold = values.next().unwrap_or_default()[0];
+    Ok(Some(Novelty::new(basis, variance, residual, threshold)))
 }
 
 /// The reference recording's rest frame (input_shape) and patterns (n_outputs, then

@@ -20,7 +20,7 @@ use safetensors::SafeTensors;
 
 use crate::error::{Error, FormatErrorKind as Kind};
 use crate::limits::MAX_FILE_BYTES;
-use crate::parts::{Expert, Gate, ModelKind, Reference};
+use crate::parts::{Expert, Gate, ModelKind, Novelty, Reference};
 
 mod build;
 mod digest;
@@ -48,6 +48,7 @@ pub struct ModelFile {
     pub(crate) gate: Option<Gate>,
     pub(crate) experts: Vec<Expert>,
     pub(crate) reference: Option<Reference>,
+    pub(crate) novelty: Option<Novelty>,
     pub(crate) metadata: BTreeMap<String, String>,
 }
 
@@ -104,6 +105,12 @@ impl ModelFile {
     /// if any: prediction does not use it.
     pub fn reference(&self) -> Option<&Reference> {
         self.reference.as_ref()
+    }
+
+    /// The novelty score of the inputs the file keeps (docs/format.md), if any:
+    /// prediction does not use it, the controller may.
+    pub fn novelty(&self) -> Option<&Novelty> {
+        self.novelty.as_ref()
     }
 
     /// Every metadata entry of the file, the required and informational keys validated
@@ -212,6 +219,7 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<ModelFile, Error> {
         gate: values.gate,
         experts: values.experts,
         reference: values.reference,
+        novelty: values.novelty,
         metadata: metadata.into_iter().collect(),
     })
 }

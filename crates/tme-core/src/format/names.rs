@@ -21,6 +21,10 @@ enum TensorId {
     ExpertCovariance(usize),
     ReferenceRest,
     ReferencePatterns,
+    NoveltyBasis,
+    NoveltyVariance,
+    NoveltyResidual,
+    NoveltyThreshold,
 }
 
 /// A canonical decimal index (no sign, no leading zeros).
@@ -42,6 +46,10 @@ fn parse_name(name: &str) -> Option<TensorId> {
         ["expert", k, "covariance"] => parse_index(k).map(TensorId::ExpertCovariance),
         ["reference", "rest"] => Some(TensorId::ReferenceRest),
         ["reference", "patterns"] => Some(TensorId::ReferencePatterns),
+        ["novelty", "basis"] => Some(TensorId::NoveltyBasis),
+        ["novelty", "variance"] => Some(TensorId::NoveltyVariance),
+        ["novelty", "residual"] => Some(TensorId::NoveltyResidual),
+        ["novelty", "threshold"] => Some(TensorId::NoveltyThreshold),
         _ => None,
     }
 }
@@ -67,6 +75,8 @@ pub(super) struct Tensors<'a> {
     /// The reference recording's rest frame and patterns (trr and tme only).
     pub(super) reference_rest: Option<TensorView<'a>>,
     pub(super) reference_patterns: Option<TensorView<'a>>,
+    /// The novelty score's tensors: basis, variance, residual, threshold.
+    pub(super) novelty: [Option<TensorView<'a>>; 4],
 }
 
 /// A tensor the declared model does not have.
@@ -104,6 +114,7 @@ pub(super) fn classify_tensors<'a>(
             .collect(),
         reference_rest: None,
         reference_patterns: None,
+        novelty: [None, None, None, None],
     };
     let mut named: Vec<(&str, TensorView<'a>)> = st.iter().collect();
     named.sort_by(|a, b| a.0.cmp(b.0));
@@ -114,7 +125,8 @@ pub(super) fn classify_tensors<'a>(
                 name,
                 "format v1 defines `input.mean`, `gate.bias`, `gate.factor.{d}`, \
                  `expert.{k}.bias`, `expert.{k}.factor.{d}`, `expert.{k}.covariance`, \
-                 `reference.rest`, `reference.patterns`"
+                 `reference.rest`, `reference.patterns`, `novelty.basis`, \
+                 `novelty.variance`, `novelty.residual`, `novelty.threshold`"
                     .to_string(),
             )
         })?;
@@ -174,6 +186,10 @@ pub(super) fn classify_tensors<'a>(
             }
             TensorId::ReferenceRest => &mut found.reference_rest,
             TensorId::ReferencePatterns => &mut found.reference_patterns,
+            TensorId::NoveltyBasis => &mut found.novelty[0],
+            TensorId::NoveltyVariance => &mut found.novelty[1],
+            TensorId::NoveltyResidual => &mut found.novelty[2],
+            TensorId::NoveltyThreshold => &mut found.novelty[3],
         };
         if view.dtype() != Dtype::F64 {
             return Err(Error::format(
@@ -222,6 +238,12 @@ mod tests {
             Some(TensorId::ReferencePatterns)
         );
         assert_eq!(parse_name("reference.mean"), None);
+        assert_eq!(parse_name("novelty.basis"), Some(TensorId::NoveltyBasis));
+        assert_eq!(
+            parse_name("novelty.threshold"),
+            Some(TensorId::NoveltyThreshold)
+        );
+        assert_eq!(parse_name("novelty.mean"), None);
         assert_eq!(parse_name("expert.01.bias"), None);
         assert_eq!(parse_name("expert.-1.bias"), None);
         assert_eq!(parse_name("expert.1.bias.x"), None);
