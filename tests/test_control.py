@@ -394,7 +394,12 @@ def test_bad_frames_give_the_safe_command_and_are_counted(make_bad):
         assert cmd.hand_posture == before.hand_posture
         assert cmd.hold == before.hold
         np.testing.assert_array_equal(ctrl.activations, activations)
-    assert ctrl.stats == {"steps": 154, "invalid_inputs": 3, "failed_predictions": 0, "novel_inputs": 0}
+    assert ctrl.stats == {
+        "steps": 154,
+        "invalid_inputs": 3,
+        "failed_predictions": 0,
+        "novel_inputs": 0,
+    }
     # the filter did not see the bad frames: the next valid frames match a
     # controller that never got them
     for frame in frames[151:]:
@@ -418,7 +423,12 @@ def test_a_failed_prediction_gives_the_safe_command_and_is_counted():
         first.hand_posture,
         first.hold,
     )
-    assert ctrl.stats == {"steps": 2, "invalid_inputs": 0, "failed_predictions": 1, "novel_inputs": 0}
+    assert ctrl.stats == {
+        "steps": 2,
+        "invalid_inputs": 0,
+        "failed_predictions": 1,
+        "novel_inputs": 0,
+    }
     assert ctrl.step(good).valid
     assert ctrl.stats["failed_predictions"] == 1
 
@@ -496,7 +506,12 @@ def test_reset_starts_over(state):
     assert ctrl.hand_posture != 0.1
     ctrl.step(np.full(P, np.nan))
     ctrl.reset()
-    assert ctrl.stats == {"steps": 0, "invalid_inputs": 0, "failed_predictions": 0, "novel_inputs": 0}
+    assert ctrl.stats == {
+        "steps": 0,
+        "invalid_inputs": 0,
+        "failed_predictions": 0,
+        "novel_inputs": 0,
+    }
     np.testing.assert_array_equal(ctrl.activations, np.zeros(4))
     assert (ctrl.state, ctrl.hand_posture) == ("free", 0.1)
     again = run_until(ctrl, frames, state)

@@ -116,5 +116,5 @@ def test_the_controller_scores_as_numpy_and_guards(guarded):
     cmd = safe.step(far[0].ravel())
     assert (cmd.valid, cmd.flags, cmd.arm_velocity) == (False, FLAG_NOVEL_INPUT, 0.0)
     # a model without a score cannot be guarded
-    with pytest.raises(tme.ConfigError, match="novelty.enabled"):
+    with pytest.raises(tme.ConfigError, match=r"novelty\.enabled"):
         Controller(tme.TensorRidge().fit(x, x[:, 0, :4]).to_bytes(), config)

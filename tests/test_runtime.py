@@ -161,7 +161,12 @@ def test_a_controller_pickles_as_model_bytes_and_configuration(tmp_path, source)
     assert d.config == c.config and isinstance(d.config, ControlConfig)
     # the copy keeps the model and the configuration, not the loop's state: it
     # starts as a controller does after reset()
-    assert d.stats == {"steps": 0, "invalid_inputs": 0, "failed_predictions": 0, "novel_inputs": 0}
+    assert d.stats == {
+        "steps": 0,
+        "invalid_inputs": 0,
+        "failed_predictions": 0,
+        "novel_inputs": 0,
+    }
     assert np.array_equal(d.activations, np.zeros(4))
     c.reset()
     assert _commands(d, X[:30]) == _commands(c, X[:30])

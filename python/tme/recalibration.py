@@ -375,6 +375,7 @@ def with_reference(
     targets: ArrayLike,
     frame_shape: tuple[int, int] | None = None,
     max_delay: int = 0,
+    aligned_to: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> bytes:
     """The model file with a reference recording kept in it, for recalibration
     after the sensor moves (:func:`recalibrate`).
@@ -398,6 +399,15 @@ def with_reference(
     max_delay : int, default=0
         The longest delay of the cue tried, in samples
         (:meth:`tme.registration.Reference.from_recording`).
+    aligned_to : (frames, targets), optional
+        The training recording. A short reference is one more placement of the
+        sensor: it sits a little off the average place of the training
+        recording's repetitions, where the model's weights are. With
+        ``aligned_to``, that offset is found by registering the short recording
+        against the training recording (the move only) and the reference is kept
+        mapped back by it; recalibration then finds the whole move against the
+        model's own place, and the strap's gain and the rest frame against a
+        recording of the same protocol. Measured best (docs/adaptation.md).
 
     Returns
     -------
@@ -409,11 +419,24 @@ def with_reference(
     model_ = _as_model(model, frame_shape)
     x, y, _ = _check_data(model_, frames, targets, None)
     ref = Reference.from_recording(x, y, max_delay)
+    metadata = dict(model_.file.metadata)
+    info: dict[str, Any] = {"delay": ref.delay, "n_samples": len(x)}
+    if aligned_to is not None:
+        xt, yt, _ = _check_data(model_, aligned_to[0], aligned_to[1], None)
+        training = Reference.from_recording(xt, yt, max_delay)
+        offset = register(training, x, y, max_delay=max_delay, fit_gain=False)
+        ref = Reference(
+            map_frames(ref.rest, offset.along, offset.around),
+            map_frames(ref.patterns, offset.along, offset.around),
+            ref.delay,
+        )
+        info["aligned"] = {"along": offset.along, "around": offset.around}
+    metadata["reference"] = json.dumps(info)
     m = model_.file
     tensors = dict(m.tensors)
     tensors["reference.rest"] = ref.rest.reshape(m.input_shape)
     tensors["reference.patterns"] = ref.patterns.reshape(m.n_outputs, *m.input_shape)
-    data = model_bytes(tensors, dict(m.metadata))
+    data = model_bytes(tensors, metadata)
     read_model(data)  # through the one reader
     return data
 

@@ -1,9 +1,9 @@
 """Recalibration on re-donned sessions: each method trained on one session and
 tested on the transitions of the same session, of a second session with the
 bracelet re-donned as it is, and of that session after recalibration from its
-9.9 s calibration recording: by registration against the training recording, by
-registration against the same short recording made in the first session, and by
-the model's own error (docs/adaptation.md).
+9.9 s calibration recording: by registration against the training recording,
+against the same short recording made in the first session (as it is, and aligned
+to the training recording), and by the model's own error (docs/adaptation.md).
 
 Run ``python -m tme.experiments.tmg.adaptation --help``.
 """
@@ -45,6 +45,7 @@ _COLUMNS = (
     "redonned",
     "recalibrated",
     "recalibrated_by_reference",
+    "recalibrated_aligned",
     "recalibrated_by_error",
 )
 #: The longest delay of the cue tried for a recording's patterns (seconds): the
@@ -101,6 +102,18 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
             fit_gain=True,
         )
         adapted_by_reference = from_model_file(read_model(by_reference))
+        aligned = with_reference(
+            est, x_ref, ref.stimulus, frame, delay, (x_train, first.stimulus)
+        )
+        by_aligned, found_aligned = recalibrate(
+            aligned,
+            x_cal,
+            cal.stimulus,
+            frame_shape=frame,
+            max_delay=delay,
+            fit_gain=True,
+        )
+        adapted_aligned = from_model_file(read_model(by_aligned))
         by_error, found_by_error = recalibrate(
             est, x_cal, cal.stimulus, frame_shape=frame, method="prediction"
         )
@@ -117,12 +130,16 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
                 "recalibrated_by_reference": rmse(
                     adapted_by_reference.predict(_inputs(method, x2)), y2
                 ),
+                "recalibrated_aligned": rmse(
+                    adapted_aligned.predict(_inputs(method, x2)), y2
+                ),
                 "recalibrated_by_error": rmse(
                     adapted_by_error.predict(_inputs(method, x2)), y2
                 ),
                 "donning": donning._asdict(),
                 "found": asdict(found),
                 "found_by_reference": asdict(found_by_reference),
+                "found_aligned": asdict(found_aligned),
                 "found_by_error": asdict(found_by_error),
                 "hyperparameters": fitted.hyperparameters,
             }
@@ -154,9 +171,11 @@ def run_adaptation(
         session, of the re-donned session, and of the re-donned session after
         recalibration by registration against the training recording
         (``recalibrated``), against the short protocol recorded in the first
-        session (``recalibrated_by_reference``, with the gain fitted) and by the
-        model's error (``recalibrated_by_error``); the donning; what each
-        recalibration found; the chosen hyperparameters.
+        session (``recalibrated_by_reference``, with the gain fitted), against
+        that recording aligned to the training recording
+        (``recalibrated_aligned``, with the gain fitted) and by the model's error
+        (``recalibrated_by_error``); the donning; what each recalibration found;
+        the chosen hyperparameters.
     """
     s = TmgSettings() if settings is None else settings
     unknown = [m for m in methods if m not in ADAPTED_METHODS]
@@ -168,13 +187,13 @@ def run_adaptation(
 
 def adaptation_table(rows: list[dict[str, Any]]) -> str:
     """Mean +- s.d. (ddof = 1) over participants of each RMSE, and the ratio of
-    the recalibrated (by registration) to the same-session RMSE, per method, as
-    markdown."""
+    the recalibrated (on the aligned short reference) to the same-session RMSE,
+    per method, as markdown."""
     lines = [
         "| method | same session | re-donned | registration on the training "
-        "recording | registration on a short reference | model error | "
-        "registration on training / same session |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "recording | on a short reference | on a short reference aligned to the "
+        "training recording | model error | aligned / same session |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
@@ -183,7 +202,7 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
             v = np.array([r[key] for r in mine])
             sd = float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
             cells.append(f"{v.mean():.4f} +- {sd:.4f}")
-        ratio = np.array([r["recalibrated"] / r["same_session"] for r in mine])
+        ratio = np.array([r["recalibrated_aligned"] / r["same_session"] for r in mine])
         cells.append(f"{ratio.mean():.3f} (max {ratio.max():.3f})")
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
