@@ -26,6 +26,17 @@ def base_config(**changes) -> dict:
         },
         "holding": {"enabled": True, "release_threshold": 0.3},
         "novelty": {"enabled": False, "fallback": False, "threshold_scale": 1.0},
+        "adaptation": {
+            "enabled": False,
+            "rows": 0,
+            "time_constant_s": 10.0,
+            "max_rate": 0.2,
+            "warn_rate": 0.1,
+            "max_along": 2.0,
+            "max_around": 4.0,
+            "spacing": 0.25,
+            "fallback": False,
+        },
     }
     cfg.update(copy.deepcopy(changes))
     return cfg

@@ -289,6 +289,7 @@ def test_controller_matches_the_reference_on_a_stream(cfg):
         "invalid_inputs": len(bad),
         "failed_predictions": 0,
         "novel_inputs": 0,
+        "shift_warnings": 0,
     }
     # the stream exercised what it was meant to
     if cfg["holding"]["enabled"]:
@@ -399,6 +400,7 @@ def test_bad_frames_give_the_safe_command_and_are_counted(make_bad):
         "invalid_inputs": 3,
         "failed_predictions": 0,
         "novel_inputs": 0,
+        "shift_warnings": 0,
     }
     # the filter did not see the bad frames: the next valid frames match a
     # controller that never got them
@@ -428,6 +430,7 @@ def test_a_failed_prediction_gives_the_safe_command_and_is_counted():
         "invalid_inputs": 0,
         "failed_predictions": 1,
         "novel_inputs": 0,
+        "shift_warnings": 0,
     }
     assert ctrl.step(good).valid
     assert ctrl.stats["failed_predictions"] == 1
@@ -511,6 +514,7 @@ def test_reset_starts_over(state):
         "invalid_inputs": 0,
         "failed_predictions": 0,
         "novel_inputs": 0,
+        "shift_warnings": 0,
     }
     np.testing.assert_array_equal(ctrl.activations, np.zeros(4))
     assert (ctrl.state, ctrl.hand_posture) == ("free", 0.1)

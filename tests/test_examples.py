@@ -71,6 +71,7 @@ def test_control_json_drives_a_6_output_model(recording, model_bytes):
         "invalid_inputs": 0,
         "failed_predictions": 0,
         "novel_inputs": 0,
+        "shift_warnings": 0,
     }
     for cmd in commands:
         assert cmd.valid

@@ -166,6 +166,7 @@ def test_a_controller_pickles_as_model_bytes_and_configuration(tmp_path, source)
         "invalid_inputs": 0,
         "failed_predictions": 0,
         "novel_inputs": 0,
+        "shift_warnings": 0,
     }
     assert np.array_equal(d.activations, np.zeros(4))
     c.reset()

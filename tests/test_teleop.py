@@ -117,6 +117,7 @@ class SpecController:
             "invalid_inputs": 0,
             "failed_predictions": 0,
             "novel_inputs": 0,
+            "shift_warnings": 0,
         }
 
     def step(self, frame, contact: bool = False):

@@ -25,6 +25,7 @@ __all__ = [
 
 __version__: str
 FLAG_NOVEL_INPUT: int
+FLAG_SHIFT_MOVING: int
 
 def version() -> str:
     """Version of the compiled core (equals the Python package version)."""
@@ -125,6 +126,7 @@ class _ControlStats(TypedDict):
     invalid_inputs: int
     failed_predictions: int
     novel_inputs: int
+    shift_warnings: int
 
 @final
 class ControlConfig:
@@ -177,7 +179,7 @@ class Command:
 
     @property
     def flags(self) -> int:
-        """What the controller reports of the step, as bits (`FLAG_NOVEL_INPUT`)."""
+        """What the controller reports of the step, as bits (`FLAG_*`)."""
 
     def __eq__(self, other: object, /) -> bool: ...
     __hash__: ClassVar[None]  # type: ignore[assignment]
@@ -264,6 +266,10 @@ class Controller:
     @property
     def novelty_score(self) -> float:
         """The novelty score of the last valid frame's input (NaN if none)."""
+
+    @property
+    def shift(self) -> tuple[float, float] | None:
+        """The online adaptation's shift estimate (along, around), or None."""
 
     @property
     def config(self) -> ControlConfig:

@@ -21,7 +21,9 @@ This module adds what is Python's to do: a dict configuration becomes JSON text
   counted in :attr:`Controller.stats`; it never raises for a bad value.
 - :class:`Command`: one step's result; its ``flags`` has the bit
   :data:`FLAG_NOVEL_INPUT` when the input scored above the model's novelty
-  threshold (the configuration's ``novelty`` guard, :mod:`tme.novelty`).
+  threshold (the configuration's ``novelty`` guard, :mod:`tme.novelty`), and
+  :data:`FLAG_SHIFT_MOVING` when the online adaptation's shift estimate (the
+  configuration's ``adaptation``, :attr:`Controller.shift`) moved fast.
 
 See ``docs/control.md`` for the equations, every configuration key and the
 measured latencies.
@@ -75,8 +77,8 @@ A bad frame does not raise: it gives the safe command and is counted:
 >>> cmd = ctrl.step(np.full(6, np.nan))
 >>> cmd.valid, cmd.arm_velocity, cmd.hand_rate
 (False, 0.0, 0.0)
->>> ctrl.stats
-{'steps': 5, 'invalid_inputs': 1, 'failed_predictions': 0, 'novel_inputs': 0}
+>>> ctrl.stats["steps"], ctrl.stats["invalid_inputs"], ctrl.stats["failed_predictions"]
+(5, 1, 0)
 
 Configuration errors name the key, the expected and the found value:
 
@@ -111,7 +113,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
-from ._core import FLAG_NOVEL_INPUT, Command
+from ._core import FLAG_NOVEL_INPUT, FLAG_SHIFT_MOVING, Command
 from .exceptions import ConfigError
 
 #: Most channels a filter may have: tme_core's ``limits::MAX_INPUTS`` (a model's
@@ -519,8 +521,8 @@ class Controller(_core.Controller):
     >>> commands = [ctrl.step(x) for x in X[:10]]
     >>> all(c.valid for c in commands), ctrl.step(X[0, :1]).valid
     (True, False)
-    >>> ctrl.stats
-    {'steps': 11, 'invalid_inputs': 1, 'failed_predictions': 0, 'novel_inputs': 0}
+    >>> ctrl.stats["steps"], ctrl.stats["invalid_inputs"]
+    (11, 1)
     """
 
     __slots__ = ()
@@ -639,6 +641,7 @@ class LowPassFilter:
 
 __all__ = [
     "FLAG_NOVEL_INPUT",
+    "FLAG_SHIFT_MOVING",
     "MAX_CHANNELS",
     "Command",
     "CommandMapper",

@@ -94,6 +94,12 @@
 #define TME_FLAG_NOVEL_INPUT 1
 
 /**
+ * `TmeCommand.flags` bit: the online adaptation's shift estimate moved faster than its
+ * `warn_rate` (the safe command when the configuration's `adaptation.fallback` is on).
+ */
+#define TME_FLAG_SHIFT_MOVING 2
+
+/**
  * A control loop (input filter, predictor, command mapping with holding assistance).
  * Opaque: create it with `tme_controller_new`, free it with `tme_controller_free`.
  * Not for concurrent use: one thread at a time (it may move between threads).
@@ -114,7 +120,8 @@ typedef struct TmePredictor TmePredictor;
  * `hold` is 0 free, 1 holding, 2 releasing (`TME_HOLD_*`); `valid` is 1 when the command
  * comes from a valid frame and prediction, 0 for the safe command (zero `arm_velocity`
  * and `hand_rate`, `hand_posture` and `hold` kept); `flags` holds the controller's
- * reports as bits (`TME_FLAG_NOVEL_INPUT`; the other bits are reserved, 0).
+ * reports as bits (`TME_FLAG_NOVEL_INPUT`, `TME_FLAG_SHIFT_MOVING`; the other bits are
+ * reserved, 0).
  */
 typedef struct TmeCommand {
     /**
@@ -139,7 +146,8 @@ typedef struct TmeCommand {
     int32_t valid;
     /**
      * Bits: `TME_FLAG_NOVEL_INPUT` when the input scored above the model's novelty
-     * threshold (docs/control.md); the other bits reserved, 0.
+     * threshold, `TME_FLAG_SHIFT_MOVING` when the online adaptation's estimate moved
+     * fast (docs/control.md); the other bits reserved, 0.
      */
     uint32_t flags;
 } TmeCommand;

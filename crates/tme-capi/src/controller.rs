@@ -18,6 +18,9 @@ pub const TME_HOLD_RELEASING: i32 = 2;
 /// `TmeCommand.flags` bit: the step's input scored above the model's novelty
 /// threshold (the safe command when the configuration's `novelty.fallback` is on).
 pub const TME_FLAG_NOVEL_INPUT: u32 = 1;
+/// `TmeCommand.flags` bit: the online adaptation's shift estimate moved faster than its
+/// `warn_rate` (the safe command when the configuration's `adaptation.fallback` is on).
+pub const TME_FLAG_SHIFT_MOVING: u32 = 2;
 
 /// A control loop (input filter, predictor, command mapping with holding assistance).
 /// Opaque: create it with `tme_controller_new`, free it with `tme_controller_free`.
@@ -31,7 +34,8 @@ pub struct TmeController {
 /// `hold` is 0 free, 1 holding, 2 releasing (`TME_HOLD_*`); `valid` is 1 when the command
 /// comes from a valid frame and prediction, 0 for the safe command (zero `arm_velocity`
 /// and `hand_rate`, `hand_posture` and `hold` kept); `flags` holds the controller's
-/// reports as bits (`TME_FLAG_NOVEL_INPUT`; the other bits are reserved, 0).
+/// reports as bits (`TME_FLAG_NOVEL_INPUT`, `TME_FLAG_SHIFT_MOVING`; the other bits are
+/// reserved, 0).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TmeCommand {
@@ -46,7 +50,8 @@ pub struct TmeCommand {
     /// 1 when the command comes from a valid frame and prediction, 0 otherwise.
     pub valid: i32,
     /// Bits: `TME_FLAG_NOVEL_INPUT` when the input scored above the model's novelty
-    /// threshold (docs/control.md); the other bits reserved, 0.
+    /// threshold, `TME_FLAG_SHIFT_MOVING` when the online adaptation's estimate moved
+    /// fast (docs/control.md); the other bits reserved, 0.
     pub flags: u32,
 }
 
@@ -252,6 +257,7 @@ mod tests {
         assert_eq!(TmeCommand::from_core(command(HoldState::Holding)).hold, 1);
         assert_eq!(TmeCommand::from_core(command(HoldState::Free)).hold, 0);
         assert_eq!(TME_FLAG_NOVEL_INPUT, FLAG_NOVEL_INPUT); // a literal, for cbindgen
+        assert_eq!(TME_FLAG_SHIFT_MOVING, tme_core::control::FLAG_SHIFT_MOVING);
         assert_eq!(
             (c.arm_velocity, c.hand_rate, c.hand_posture),
             (1.0, 2.0, 3.0)

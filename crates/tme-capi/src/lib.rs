@@ -46,7 +46,8 @@ pub use codes::{
 };
 pub use controller::{
     tme_controller_free, tme_controller_new, tme_controller_step, TmeCommand, TmeController,
-    TME_FLAG_NOVEL_INPUT, TME_HOLD_FREE, TME_HOLD_HOLDING, TME_HOLD_RELEASING,
+    TME_FLAG_NOVEL_INPUT, TME_FLAG_SHIFT_MOVING, TME_HOLD_FREE, TME_HOLD_HOLDING,
+    TME_HOLD_RELEASING,
 };
 pub use error::tme_last_error_message;
 pub use predictor::{

@@ -213,8 +213,8 @@ fn control_steps_do_not_allocate() {
     }
 }
 
-/// The novelty guard's score and flag (familiar and novel frames, flag only and with
-/// the fallback): no allocation either.
+/// The novelty guard's score and flag and the online adaptation (familiar and novel
+/// frames, flag only and with the fallbacks): no allocation either.
 #[test]
 fn the_novelty_guard_does_not_allocate() {
     use tme_testkit::f64_tensor;
@@ -247,7 +247,8 @@ fn the_novelty_guard_does_not_allocate() {
                 "hand": {{"close": {{"output": 2, "threshold": 0.2, "gain": 10}},
                          "open": {{"output": 3, "threshold": 0.2, "gain": 10}},
                          "max_rate": 20}},
-                "novelty": {{"fallback": {fallback}}}}}"#
+                "novelty": {{"fallback": {fallback}}},
+                "adaptation": {{"fallback": {fallback}, "warn_rate": 0.01}}}}"#
         ))
         .unwrap();
         let mut controller = Controller::new(model.clone(), config).unwrap();
@@ -256,7 +257,9 @@ fn the_novelty_guard_does_not_allocate() {
             controller.step(&frames[i % frames.len()], false);
         }
         assert_eq!(allocations() - before, 0);
-        let novel = controller.stats().novel_inputs;
-        assert!(novel > 0 && novel < 5_000, "{novel}");
+        // both paths ran: some steps flagged, not all
+        let stats = controller.stats();
+        let flagged = stats.novel_inputs + stats.shift_warnings;
+        assert!(flagged > 0 && stats.novel_inputs < 5_000, "{stats:?}");
     }
 }

@@ -70,7 +70,8 @@ fn a_malformed_novelty_score_is_refused() {
         assert_eq!(subject.as_deref(), Some(name));
         assert!(text.contains("go together"), "{text}");
     }
-    let cases: [(&str, &[usize], &[f64], K, &str); 6] = [
+    type Case<'a> = (&'a str, &'a [usize], &'a [f64], K, &'a str);
+    let cases: [Case<'_>; 6] = [
         (
             "novelty.basis",
             &[1, 3],

@@ -181,7 +181,8 @@ impl Command {
     /// What the controller reports of the step, as bits.
     ///
     /// `tme.control.FLAG_NOVEL_INPUT` (1): the input scored above the model's novelty
-    /// threshold. 0 otherwise.
+    /// threshold; `tme.control.FLAG_SHIFT_MOVING` (2): the online adaptation's
+    /// estimate moved faster than its `warn_rate`. 0 otherwise.
     #[getter]
     fn flags(&self) -> u32 {
         self.inner.flags
@@ -480,10 +481,11 @@ impl Controller {
         PyArray1::from_vec(py, activations)
     }
 
-    /// Counts of steps, invalid inputs, failed predictions and novel inputs.
+    /// Counts of steps, invalid inputs, failed predictions, novel inputs and shift
+    /// warnings.
     ///
-    /// `steps`, `invalid_inputs`, `failed_predictions` and `novel_inputs`, since
-    /// construction or the last `reset`.
+    /// `steps`, `invalid_inputs`, `failed_predictions`, `novel_inputs` and
+    /// `shift_warnings`, since construction or the last `reset`.
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = lock(&self.inner).stats();
@@ -492,7 +494,16 @@ impl Controller {
         d.set_item("invalid_inputs", s.invalid_inputs)?;
         d.set_item("failed_predictions", s.failed_predictions)?;
         d.set_item("novel_inputs", s.novel_inputs)?;
+        d.set_item("shift_warnings", s.shift_warnings)?;
         Ok(d)
+    }
+
+    /// The online adaptation's shift estimate `(along, around)`, taxels.
+    ///
+    /// None when the configuration's adaptation is off.
+    #[getter]
+    fn shift(&self) -> Option<(f64, f64)> {
+        lock(&self.inner).shift()
     }
 
     /// The novelty score of the last valid frame's input.

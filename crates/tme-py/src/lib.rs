@@ -54,5 +54,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::CommandMapper>()?;
     m.add_class::<control::Controller>()?;
     m.add("FLAG_NOVEL_INPUT", tme_core::control::FLAG_NOVEL_INPUT)?;
+    m.add("FLAG_SHIFT_MOVING", tme_core::control::FLAG_SHIFT_MOVING)?;
     Ok(())
 }

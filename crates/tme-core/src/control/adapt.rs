@@ -4,14 +4,138 @@
 //! (docs/control.md, "Online adaptation").
 //!
 //! Each step maps the frame by the current estimate and by the four neighbouring
-//! shifts one `spacing` away, scores the five (O(5 q P)), and keeps an exponential
-//! moving average of each score. The estimate moves toward the minimum of the
-//! averaged scores by a Newton step on their central differences, at most `max_rate`
-//! taxels per second, within `max_along` and `max_around`. The time constant and the
+//! shifts one `spacing` away, scores the five (O(5 q P); each corrected for the noise
+//! that interpolation averages away), and takes their slope and curvature along each
+//! axis (central differences). The estimate moves by a fraction dt / time_constant of
+//! the Newton step (the slope over the curvature's moving average), at most
+//! `max_rate` taxels per second, within `max_along` and `max_around`. The time constant and the
 //! rate limit bound what a long contraction can do: over T seconds it moves the
 //! estimate by at most `max_rate * T`.
 
+use super::document::{require_in, require_positive, Object};
+use crate::error::Error;
+use crate::model::Model;
 use crate::parts::Novelty;
+
+/// The online adaptation of the configuration (`adaptation`; docs/control.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AdaptationConfig {
+    /// Whether the shift is tracked (key omitted or `null`: not; `enabled` defaults to
+    /// true in an object). Needs a model file with a novelty score.
+    pub enabled: bool,
+    /// Rows of a frame along the forearm, for a model of flattened frames (1 input
+    /// mode); 0 (the default): the model's first mode.
+    pub rows: usize,
+    /// Seconds of the scores' moving average (in (0, 1e6]; default 10).
+    pub time_constant_s: f64,
+    /// The most the estimate moves, taxels per second (in (0, 1e6]; default 0.2).
+    pub max_rate: f64,
+    /// Above this speed (taxels per second) the step is flagged
+    /// [`FLAG_SHIFT_MOVING`](super::FLAG_SHIFT_MOVING) (in (0, 1e6]; default 0.1).
+    pub warn_rate: f64,
+    /// Largest shift along the forearm, rows (in [0, 1e6]; default 2).
+    pub max_along: f64,
+    /// Largest shift around the forearm, columns (in [0, 1e6]; default 4).
+    pub max_around: f64,
+    /// Taxels between the estimate and the neighbours it is compared with (in
+    /// (0, 1e6]; default 0.25).
+    pub spacing: f64,
+    /// Give the safe command while flagged (default false: flag only).
+    pub fallback: bool,
+}
+
+/// The keys of `adaptation`.
+pub(crate) const ADAPTATION_KEYS: [&str; 9] = [
+    "enabled",
+    "rows",
+    "time_constant_s",
+    "max_rate",
+    "warn_rate",
+    "max_along",
+    "max_around",
+    "spacing",
+    "fallback",
+];
+
+impl AdaptationConfig {
+    /// Off, with the defaults.
+    pub(crate) const OFF: AdaptationConfig = AdaptationConfig {
+        enabled: false,
+        rows: 0,
+        time_constant_s: 10.0,
+        max_rate: 0.2,
+        warn_rate: 0.1,
+        max_along: 2.0,
+        max_around: 4.0,
+        spacing: 0.25,
+        fallback: false,
+    };
+
+    pub(super) fn from_object(o: &Object<'_>) -> Result<AdaptationConfig, Error> {
+        let d = AdaptationConfig::OFF;
+        Ok(AdaptationConfig {
+            enabled: o.boolean_or("enabled", true)?,
+            rows: match o.get("rows") {
+                None => 0,
+                Some(_) => o.index("rows")?,
+            },
+            time_constant_s: o.number_or("time_constant_s", d.time_constant_s)?,
+            max_rate: o.number_or("max_rate", d.max_rate)?,
+            warn_rate: o.number_or("warn_rate", d.warn_rate)?,
+            max_along: o.number_or("max_along", d.max_along)?,
+            max_around: o.number_or("max_around", d.max_around)?,
+            spacing: o.number_or("spacing", d.spacing)?,
+            fallback: o.boolean_or("fallback", d.fallback)?,
+        })
+    }
+
+    pub(crate) fn validate(&self) -> Result<(), Error> {
+        for (key, x) in [
+            ("adaptation.time_constant_s", self.time_constant_s),
+            ("adaptation.max_rate", self.max_rate),
+            ("adaptation.warn_rate", self.warn_rate),
+            ("adaptation.spacing", self.spacing),
+        ] {
+            require_positive(key, x)?;
+        }
+        for (key, x) in [
+            ("adaptation.max_along", self.max_along),
+            ("adaptation.max_around", self.max_around),
+        ] {
+            require_in(key, x, 0.0)?;
+        }
+        Ok(())
+    }
+
+    /// The frame (rows, columns) of `model`'s inputs; an [`Error::Config`] when the
+    /// model has no novelty score or its inputs are not frames.
+    pub(crate) fn frame(&self, model: &Model) -> Result<(usize, usize), Error> {
+        if model.novelty().is_none() {
+            return Err(Error::config(
+                "adaptation.enabled",
+                "a model file with a novelty score (tme.novelty.with_novelty), which \
+                 the adaptation minimises, or `\"adaptation\": null`",
+                "true, for a model file without one",
+            ));
+        }
+        let shape = model.input_shape();
+        let p = model.n_inputs();
+        match (shape.len(), self.rows) {
+            (2, 0) => Ok((shape[0], shape[1])),
+            (2, r) if r == shape[0] => Ok((shape[0], shape[1])),
+            (1, r) if r > 0 && p.is_multiple_of(r) => Ok((r, p / r)),
+            _ => Err(Error::config(
+                "adaptation.rows",
+                format!(
+                    "0 (the rows of a model of 2-mode frames) or the rows of its input \
+                     shape, or, for a model of flattened frames, a divisor of its {p} \
+                     inputs (the model's input shape is {shape:?})"
+                ),
+                self.rows.to_string(),
+            )),
+        }
+    }
+}
 
 /// Frames of `rows` x `columns` read at (i + along, j + around): linear
 /// interpolation along each mode, the edge held along (the sensor ends there) and
@@ -38,6 +162,13 @@ pub(crate) fn map_frame(
             out[i * columns + j] = (1.0 - rf) * top + rf * bottom;
         }
     }
+}
+
+/// The variance of linearly interpolated white noise at a shift, over the noise's
+/// own: (1 - f)^2 + f^2 for the fraction f.
+fn noise_gain(shift: f64) -> f64 {
+    let f = shift - shift.floor();
+    (1.0 - f) * (1.0 - f) + f * f
 }
 
 /// Integer part (floor) and fraction of a shift.
@@ -81,8 +212,9 @@ pub(crate) struct ShiftTracker {
     s: TrackerSettings,
     along: f64,
     around: f64,
-    /// Moving averages of the five stencil scores (NaN before the first step).
-    averages: [f64; 5],
+    /// Moving averages of the curvature along and around (NaN before the first
+    /// step).
+    averages: [f64; 2],
     /// Smoothing weight of a new score, 1 - exp(-dt / time_constant).
     weight: f64,
     /// Largest move per step, max_rate / rate_hz.
@@ -99,7 +231,7 @@ impl ShiftTracker {
             s,
             along: 0.0,
             around: 0.0,
-            averages: [f64::NAN; 5],
+            averages: [f64::NAN; 2],
             weight: 1.0 - (-dt / s.time_constant_s).exp(),
             max_step: s.max_rate * dt,
             speed: 0.0,
@@ -111,7 +243,7 @@ impl ShiftTracker {
     pub(crate) fn reset(&mut self) {
         self.along = 0.0;
         self.around = 0.0;
-        self.averages = [f64::NAN; 5];
+        self.averages = [f64::NAN; 2];
         self.speed = 0.0;
     }
 
@@ -131,35 +263,57 @@ impl ShiftTracker {
     pub(crate) fn update(&mut self, x: &[f64], novelty: &Novelty, mean: Option<&[f64]>) {
         let (rows, columns, h) = (self.s.rows, self.s.columns, self.s.spacing);
         let mut scores = [0.0; 5];
+        // Interpolating between taxels averages their noise, which lowers the score
+        // at a fractional shift by itself: under the model, the residual term of a
+        // training-like input, about P - q, shrinks to (P - q) w with w the
+        // interpolation's noise gain. Adding back (P - q)(1 - w) removes that pull
+        // toward half-taxel shifts.
+        let free = (rows * columns).saturating_sub(novelty.n_components()) as f64;
         for (score, (da, dc)) in scores.iter_mut().zip(STENCIL) {
             let (a, c) = (self.along + da * h, self.around + dc * h);
             map_frame(x, rows, columns, a, c, &mut self.mapped);
-            *score = novelty.score(&self.mapped, mean);
+            let w = noise_gain(a) * noise_gain(c);
+            *score = novelty.score(&self.mapped, mean) + free * (1.0 - w);
         }
         if !scores.iter().all(|v| v.is_finite()) {
             self.speed = 0.0;
             return;
         }
-        for (avg, &v) in self.averages.iter_mut().zip(&scores) {
+        // The slope and curvature along each axis at the current estimate, from this
+        // frame's five scores. The curvatures are averaged over frames; each slope
+        // moves the estimate by a fraction `weight` of its Newton step at once (a
+        // stochastic Newton step: the estimate averages the frames over about the
+        // time constant, and a slope measured where the estimate was long ago never
+        // drives it, which would make it overshoot).
+        let [s0, a_minus, a_plus, c_minus, c_plus] = scores;
+        let slopes = [
+            (a_plus - a_minus) / (2.0 * h),
+            (c_plus - c_minus) / (2.0 * h),
+        ];
+        let curvatures = [
+            (a_plus - 2.0 * s0 + a_minus) / (h * h),
+            (c_plus - 2.0 * s0 + c_minus) / (h * h),
+        ];
+        for (avg, &v) in self.averages.iter_mut().zip(&curvatures) {
             *avg = if avg.is_nan() {
                 v
             } else {
                 *avg + self.weight * (v - *avg)
             };
         }
-        let [s0, a_minus, a_plus, c_minus, c_plus] = self.averages;
-        let step = |minus: f64, plus: f64| -> f64 {
-            let slope = (plus - minus) / (2.0 * h);
-            let curvature = (plus - 2.0 * s0 + minus) / (h * h);
+        let step = |slope: f64, curvature: f64| -> f64 {
             let newton = if curvature > 0.0 {
                 -slope / curvature
             } else {
-                // not convex here: toward the lower side
+                // not convex here: toward the lower side, a spacing at most
                 -slope.signum() * h
             };
-            newton.clamp(-self.max_step, self.max_step)
+            (self.weight * newton).clamp(-self.max_step, self.max_step)
         };
-        let (da, dc) = (step(a_minus, a_plus), step(c_minus, c_plus));
+        let (da, dc) = (
+            step(slopes[0], self.averages[0]),
+            step(slopes[1], self.averages[1]),
+        );
         let along = (self.along + da).clamp(-self.s.max_along, self.s.max_along);
         let around = (self.around + dc).clamp(-self.s.max_around, self.s.max_around);
         self.speed = (along - self.along).hypot(around - self.around) * self.s.rate_hz;
@@ -169,14 +323,7 @@ impl ShiftTracker {
 
     /// `x` mapped by the current estimate into `out`.
     pub(crate) fn apply(&self, x: &[f64], out: &mut [f64]) {
-        map_frame(
-            x,
-            self.s.rows,
-            self.s.columns,
-            self.along,
-            self.around,
-            out,
-        );
+        map_frame(x, self.s.rows, self.s.columns, self.along, self.around, out);
     }
 }
 
@@ -192,7 +339,10 @@ mod tests {
         map_frame(&x, rows, columns, 0.0, 1.0, &mut out);
         assert_eq!(&out[..4], &[1.0, 2.0, 3.0, 0.0]);
         map_frame(&x, rows, columns, 1.0, 0.0, &mut out);
-        assert_eq!(&out[..], &[4., 5., 6., 7., 8., 9., 10., 11., 8., 9., 10., 11.]);
+        assert_eq!(
+            &out[..],
+            &[4., 5., 6., 7., 8., 9., 10., 11., 8., 9., 10., 11.]
+        );
         map_frame(&x, rows, columns, -0.5, -0.25, &mut out);
         // row 0 held at the edge; column -0.25 mixes column 3 (wrapped) and 0
         assert!((out[0] - (0.25 * 3.0 + 0.75 * 0.0)).abs() < 1e-12);

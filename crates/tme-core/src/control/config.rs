@@ -5,7 +5,9 @@ use std::path::Path;
 
 use serde_json::Value;
 
+use super::adapt::{AdaptationConfig, ADAPTATION_KEYS};
 use super::document::{join, num, Object};
+use super::guard::{NoveltyConfig, NOVELTY_KEYS};
 use crate::error::Error;
 use crate::model::Model;
 use crate::parts::ModelKind;
@@ -21,10 +23,7 @@ pub const MIN_RATE_HZ: f64 = 1e-3;
 /// dt = 1 / rate_hz and the filter coefficients finite and normal.
 pub const MAX_RATE_HZ: f64 = 1e6;
 
-/// Largest magnitude of a threshold, gain, limit or posture bound (1e6). A bound this
-/// far above any real setting keeps the mapping's arithmetic finite: with values near
-/// `f64::MAX` every step would fail (`inf - inf`, `0 * inf`).
-pub const MAX_MAGNITUDE: f64 = 1e6;
+pub use super::document::MAX_MAGNITUDE;
 
 /// One command channel: which model output drives it, above which activation, how strongly.
 ///
@@ -87,21 +86,6 @@ pub struct HoldingConfig {
     pub release_threshold: f64,
 }
 
-/// The input-novelty guard: every step's input is scored under the novelty score
-/// the model file keeps (`novelty.*`, docs/format.md) and flagged
-/// ([`FLAG_NOVEL_INPUT`](super::FLAG_NOVEL_INPUT)) above the file's threshold times
-/// `threshold_scale`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NoveltyConfig {
-    /// Whether inputs are scored (key omitted or `null`: not; `enabled` defaults to
-    /// true in an object). Needs a model file with a novelty score.
-    pub enabled: bool,
-    /// Give the safe command while the input is novel (default false: flag only).
-    pub fallback: bool,
-    /// Multiplies the file's threshold (in (0, 1e6]; default 1).
-    pub threshold_scale: f64,
-}
-
 /// A validated control configuration: loop rate, filter, input scale, arm and hand
 /// channels, holding assistance, input-novelty guard.
 ///
@@ -156,9 +140,11 @@ pub struct ControlConfig {
     pub holding: HoldingConfig,
     /// The input-novelty guard (key omitted or `null`: disabled).
     pub novelty: NoveltyConfig,
+    /// Online adaptation to a moved sensor (key omitted or `null`: disabled).
+    pub adaptation: AdaptationConfig,
 }
 
-const TOP_KEYS: [&str; 7] = [
+const TOP_KEYS: [&str; 8] = [
     "rate_hz",
     "filter",
     "input_scale",
@@ -166,6 +152,7 @@ const TOP_KEYS: [&str; 7] = [
     "hand",
     "holding",
     "novelty",
+    "adaptation",
 ];
 const CHANNEL_KEYS: [&str; 3] = ["output", "threshold", "gain"];
 
@@ -345,11 +332,28 @@ impl ControlConfig {
                 n(holding.release_threshold)
             ),
             format!(
-                "  \"novelty\": {{\"enabled\": {}, \"fallback\": {}, \"threshold_scale\": {}}}",
+                "  \"novelty\": {{\"enabled\": {}, \"fallback\": {}, \"threshold_scale\": {}}},",
                 self.novelty.enabled,
                 self.novelty.fallback,
                 n(self.novelty.threshold_scale)
             ),
+            {
+                let a = &self.adaptation;
+                format!(
+                    "  \"adaptation\": {{\"enabled\": {}, \"rows\": {}, \"time_constant_s\": {}, \
+                     \"max_rate\": {}, \"warn_rate\": {}, \"max_along\": {}, \"max_around\": {}, \
+                     \"spacing\": {}, \"fallback\": {}}}",
+                    a.enabled,
+                    a.rows,
+                    n(a.time_constant_s),
+                    n(a.max_rate),
+                    n(a.warn_rate),
+                    n(a.max_along),
+                    n(a.max_around),
+                    n(a.spacing),
+                    a.fallback
+                )
+            },
             "}".to_string(),
         ]
         .join("\n")
@@ -412,20 +416,18 @@ impl ControlConfig {
             }
         };
         let novelty = match top.get("novelty") {
-            None => NoveltyConfig {
-                enabled: false,
-                fallback: false,
-                threshold_scale: 1.0,
-            },
+            None => NoveltyConfig::OFF,
             Some(v) => {
-                let keys = ["enabled", "fallback", "threshold_scale"];
-                let o = Object::new(v, top.key("novelty"), &keys)?;
-                NoveltyConfig {
-                    enabled: o.boolean_or("enabled", true)?,
-                    fallback: o.boolean_or("fallback", false)?,
-                    threshold_scale: o.number_or("threshold_scale", 1.0)?,
-                }
+                NoveltyConfig::from_object(&Object::new(v, top.key("novelty"), &NOVELTY_KEYS)?)?
             }
+        };
+        let adaptation = match top.get("adaptation") {
+            None => AdaptationConfig::OFF,
+            Some(v) => AdaptationConfig::from_object(&Object::new(
+                v,
+                top.key("adaptation"),
+                &ADAPTATION_KEYS,
+            )?)?,
         };
         Ok(ControlConfig {
             rate_hz,
@@ -435,6 +437,7 @@ impl ControlConfig {
             hand,
             holding,
             novelty,
+            adaptation,
         })
     }
 
@@ -498,6 +501,7 @@ impl ControlConfig {
             ));
         }
         positive_bounded("novelty.threshold_scale", self.novelty.threshold_scale)?;
+        self.adaptation.validate()?;
         for (i, (path, c)) in channels.iter().enumerate() {
             if let Some((other, _)) = channels[..i].iter().find(|(_, o)| o.output == c.output) {
                 return Err(Error::config(
@@ -514,6 +518,9 @@ impl ControlConfig {
     /// the model's n_outputs (a tlr classifier has none), and the novelty guard needs
     /// a model file with a novelty score.
     pub fn check_model(&self, model: &Model) -> Result<(), Error> {
+        if self.adaptation.enabled {
+            self.adaptation.frame(model)?;
+        }
         if self.novelty.enabled && model.novelty().is_none() {
             return Err(Error::config(
                 "novelty.enabled",

@@ -7,9 +7,10 @@ use crate::error::Error;
 use crate::model::Model;
 use crate::predict::Predictor;
 
+use super::adapt::{ShiftTracker, TrackerSettings};
 use super::config::ControlConfig;
 use super::filter::LowPass;
-use super::mapper::{Command, CommandMapper, FLAG_NOVEL_INPUT};
+use super::mapper::{Command, CommandMapper, FLAG_NOVEL_INPUT, FLAG_SHIFT_MOVING};
 use super::scale_into;
 
 /// What a [`Controller`] has seen since it was built or reset.
@@ -25,6 +26,9 @@ pub struct ControlStats {
     /// Valid frames whose input scored above the novelty threshold (flagged
     /// [`FLAG_NOVEL_INPUT`]; the safe command with the guard's fallback on).
     pub novel_inputs: u64,
+    /// Valid frames on which the adaptation's shift estimate moved faster than its
+    /// `warn_rate` (flagged [`FLAG_SHIFT_MOVING`]).
+    pub shift_warnings: u64,
 }
 
 /// The whole control loop body: [`LowPass`] filter (optional), input scale,
@@ -66,8 +70,12 @@ pub struct Controller {
     predictor: Predictor,
     filter: Option<LowPass>,
     mapper: CommandMapper,
-    /// The model's input: the filtered, scaled frame.
+    /// The model's input: the filtered, scaled frame (mapped by the shift estimate
+    /// when the adaptation is on).
     input: Vec<f64>,
+    /// The online adaptation's estimate, and the frame before its map.
+    tracker: Option<ShiftTracker>,
+    unmapped: Vec<f64>,
     /// The activations of the last step whose prediction and mapping succeeded.
     activations: Vec<f64>,
     /// The prediction of the current step, swapped with `activations` once the
@@ -116,10 +124,28 @@ impl Controller {
             ),
             None => None,
         };
+        let tracker = if config.adaptation.enabled {
+            let (rows, columns) = config.adaptation.frame(&model)?;
+            let a = &config.adaptation;
+            Some(ShiftTracker::new(TrackerSettings {
+                rows,
+                columns,
+                time_constant_s: a.time_constant_s,
+                max_rate: a.max_rate,
+                max_along: a.max_along,
+                max_around: a.max_around,
+                spacing: a.spacing,
+                rate_hz: config.rate_hz,
+            }))
+        } else {
+            None
+        };
         Ok(Controller {
             config,
             filter,
             mapper,
+            unmapped: vec![0.0; if tracker.is_some() { p } else { 0 }],
+            tracker,
             input: vec![0.0; p],
             activations: vec![0.0; model.prediction_len()],
             predicted: vec![0.0; model.prediction_len()],
@@ -172,15 +198,33 @@ impl Controller {
             }
         }
         let mut flags = 0;
+        if let Some(tracker) = &mut self.tracker {
+            // check_model made sure the model has a novelty score
+            if let Some(novelty) = self.predictor.model().novelty() {
+                let mean = self.predictor.model().input_mean();
+                tracker.update(&self.input, novelty, mean);
+                std::mem::swap(&mut self.input, &mut self.unmapped);
+                tracker.apply(&self.unmapped, &mut self.input);
+                if tracker.speed() > self.config.adaptation.warn_rate {
+                    flags |= FLAG_SHIFT_MOVING;
+                    self.stats.shift_warnings += 1;
+                    if self.config.adaptation.fallback {
+                        return Command {
+                            flags,
+                            ..self.mapper.held()
+                        };
+                    }
+                }
+            }
+        }
         if self.config.novelty.enabled {
             // check_model made sure the model has a score
             if let Some(novelty) = self.predictor.model().novelty() {
                 let mean = self.predictor.model().input_mean();
                 self.novelty_score = novelty.score(&self.input, mean);
                 // NaN (an overflow) is novel too
-                if !(self.novelty_score
-                    <= novelty.threshold() * self.config.novelty.threshold_scale)
-                {
+                let limit = novelty.threshold() * self.config.novelty.threshold_scale;
+                if self.novelty_score.is_nan() || self.novelty_score > limit {
                     flags |= FLAG_NOVEL_INPUT;
                     self.stats.novel_inputs += 1;
                     if self.config.novelty.fallback {
@@ -212,6 +256,12 @@ impl Controller {
             self.stats.failed_predictions += 1;
         }
         command
+    }
+
+    /// The online adaptation's shift estimate (along, around), taxels; `None` when
+    /// the adaptation is off.
+    pub fn shift(&self) -> Option<(f64, f64)> {
+        self.tracker.as_ref().map(ShiftTracker::shift)
     }
 
     /// The novelty score of the last valid frame's input (docs/control.md, "Input
@@ -246,6 +296,9 @@ impl Controller {
         self.input.fill(0.0);
         self.activations.fill(0.0);
         self.novelty_score = f64::NAN;
+        if let Some(t) = &mut self.tracker {
+            t.reset();
+        }
         self.stats = ControlStats::default();
     }
 

@@ -5,6 +5,11 @@ use serde_json::{Map, Value};
 
 use crate::error::Error;
 
+/// Largest magnitude of a threshold, gain, limit or posture bound (1e6). A bound this
+/// far above any real setting keeps the mapping's arithmetic finite: with values near
+/// `f64::MAX` every step would fail (`inf - inf`, `0 * inf`).
+pub const MAX_MAGNITUDE: f64 = 1e6;
+
 /// How a value looks in an error message: numbers and literals as written, strings
 /// quoted (cut after 40 characters), containers by kind.
 fn describe(v: &Value) -> String {
@@ -143,4 +148,30 @@ impl<'a> Object<'a> {
             Some(v) => Err(Error::config(self.key(key), "true or false", describe(v))),
         }
     }
+}
+
+/// `x` in (0, `MAX_MAGNITUDE`]: an [`Error::Config`] naming `key` otherwise.
+pub(super) fn require_positive(key: &str, x: f64) -> Result<(), Error> {
+    require_in_range(key, x, x > 0.0 && x <= MAX_MAGNITUDE, "(0")
+}
+
+/// `x` in [low, `MAX_MAGNITUDE`].
+pub(super) fn require_in(key: &str, x: f64, low: f64) -> Result<(), Error> {
+    require_in_range(
+        key,
+        x,
+        x >= low && x <= MAX_MAGNITUDE,
+        &format!("[{}", num(low)),
+    )
+}
+
+fn require_in_range(key: &str, x: f64, ok: bool, from: &str) -> Result<(), Error> {
+    if ok {
+        return Ok(());
+    }
+    Err(Error::config(
+        key,
+        format!("a number in {from}, {}]", num(MAX_MAGNITUDE)),
+        num(x),
+    ))
 }

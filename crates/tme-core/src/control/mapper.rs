@@ -44,6 +44,10 @@ impl fmt::Display for HoldState {
 /// on, the command is then the safe one.
 pub const FLAG_NOVEL_INPUT: u32 = 1;
 
+/// [`Command::flags`] bit: the online adaptation's shift estimate moved faster than
+/// its `warn_rate` on this step (docs/control.md, "Online adaptation").
+pub const FLAG_SHIFT_MOVING: u32 = 2;
+
 /// One command for the robot, the result of one control step.
 ///
 /// When `valid` is false (a bad frame, a failed prediction, a novel input with the
@@ -62,7 +66,8 @@ pub struct Command {
     pub hold: HoldState,
     /// Whether the command comes from a valid prediction.
     pub valid: bool,
-    /// What the controller reports of the step, as bits ([`FLAG_NOVEL_INPUT`]); 0
+    /// What the controller reports of the step, as bits ([`FLAG_NOVEL_INPUT`],
+    /// [`FLAG_SHIFT_MOVING`]); 0
     /// from the mapper itself.
     pub flags: u32,
 }

@@ -71,6 +71,12 @@
 //! | `novelty.enabled` | true | true or false |
 //! | `novelty.fallback` | false | true or false: the safe command while the input is novel |
 //! | `novelty.threshold_scale` | 1 | in (0, 1e6]: multiplies the file's threshold |
+//! | `adaptation` | `null` (disabled) | `null` or an object (docs/control.md, "Online adaptation"); enabled needs a model file with a novelty score |
+//! | `adaptation.enabled` | true | true or false |
+//! | `adaptation.rows` | 0 | 0 (the model's first mode) or, for a model of flattened frames, the rows of a frame |
+//! | `adaptation.time_constant_s`, `max_rate`, `warn_rate`, `spacing` | 10, 0.2, 0.1, 0.25 | in (0, 1e6] |
+//! | `adaptation.max_along`, `max_around` | 2, 4 | in [0, 1e6] |
+//! | `adaptation.fallback` | false | true or false: the safe command while the estimate moves faster than `warn_rate` |
 //!
 //! The bound 1e6 is [`MAX_MAGNITUDE`]: far above any real setting, it keeps the
 //! mapping's arithmetic finite.
@@ -78,21 +84,25 @@
 //! Unknown keys are errors. Every error is an [`Error::Config`](crate::Error::Config)
 //! whose message names the key path, the expected and the found value.
 
+mod adapt;
 mod config;
 mod controller;
 mod document;
 mod filter;
+mod guard;
 mod mapper;
 
 use crate::finite::{all_finite, first_non_finite};
 
+pub use adapt::AdaptationConfig;
 pub use config::{
     ArmConfig, ChannelConfig, ControlConfig, FilterConfig, HandConfig, HoldingConfig,
-    NoveltyConfig, MAX_CONFIG_BYTES, MAX_MAGNITUDE, MAX_RATE_HZ, MIN_RATE_HZ,
+    MAX_CONFIG_BYTES, MAX_MAGNITUDE, MAX_RATE_HZ, MIN_RATE_HZ,
 };
 pub use controller::{ControlStats, Controller};
 pub use filter::LowPass;
-pub use mapper::{Command, CommandMapper, HoldState, FLAG_NOVEL_INPUT};
+pub use guard::NoveltyConfig;
+pub use mapper::{Command, CommandMapper, HoldState, FLAG_NOVEL_INPUT, FLAG_SHIFT_MOVING};
 
 /// out = scale * x in one pass with the finiteness check of x; false if x is not all
 /// finite (out then holds garbage). The lengths are equal (checked by the caller).
