@@ -41,6 +41,8 @@ def test_rows_and_table(rows):
                 "redonned",
                 "recalibrated",
                 "recalibrated_by_error",
+                "online_same_session",
+                "online",
             )
         )
         n_cal = round(CALIBRATION_PROTOCOL.duration_s * SETTINGS.rate_hz)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ...control import Controller
 from ...datasets.tmg import (
     N_ALONG,
     N_AROUND,
@@ -29,6 +30,7 @@ from ...datasets.tmg import (
 from ...files import write_atomic
 from ...io import read_model
 from ...loading import from_model_file
+from ...novelty import with_novelty
 from ...parallel import iter_tasks
 from ...recalibration import recalibrate, with_reference
 from ..common import rmse
@@ -47,6 +49,8 @@ _COLUMNS = (
     "recalibrated_by_reference",
     "recalibrated_aligned",
     "recalibrated_by_error",
+    "online_same_session",
+    "online",
 )
 #: The longest delay of the cue tried for a recording's patterns (seconds): the
 #: participant's reaction, the contraction's rise and the 1 Hz low-pass.
@@ -55,6 +59,44 @@ MAX_DELAY_S = 1.5
 
 def _inputs(method: str, frames: NDArray) -> NDArray:
     return frames.reshape(len(frames), -1) if method == "RR" else frames
+
+
+def online_rmse(
+    model: bytes,
+    frames: NDArray,
+    targets: NDArray,
+    scored: NDArray,
+    rate_hz: float,
+    rows: int,
+) -> tuple[float, tuple[float, float]]:
+    """The RMSE on the samples ``scored`` of the activations that the Rust control
+    loop predicts for ``frames`` in order, with its online adaptation on (default
+    settings; docs/control.md, "Online adaptation"), and its final shift estimate.
+    ``frames`` are model inputs (no filter, scale 1); ``model`` keeps a novelty
+    score."""
+    outputs = {"threshold": 0.2, "gain": 0.5}
+    config = {
+        "rate_hz": rate_hz,
+        "arm": {
+            "forward": {"output": 0, **outputs},
+            "backward": {"output": 1, **outputs},
+            "max_velocity": 1.0,
+        },
+        "hand": {
+            "close": {"output": 2, **outputs},
+            "open": {"output": 3, **outputs},
+            "max_rate": 1.0,
+        },
+        "adaptation": {"enabled": True, "rows": rows},
+    }
+    ctrl = Controller(model, config)
+    predicted = np.empty(targets.shape)
+    for i, frame in enumerate(frames.reshape(len(frames), -1)):
+        ctrl.step(frame)
+        predicted[i] = ctrl.activations
+    shift = ctrl.shift
+    assert shift is not None  # the adaptation is on
+    return rmse(predicted[scored], targets[scored]), shift
 
 
 def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]:
@@ -76,8 +118,8 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
         (x1[~plateau] - mean) / scale,
     )
     t2 = second.phase == "transition"
-    x2 = (preprocess(second, center=False)[t2] - mean) / scale
-    y2 = second.stimulus[t2]
+    x2_all = (preprocess(second, center=False) - mean) / scale
+    x2, y2 = x2_all[t2], second.stimulus[t2]
     x_cal = (preprocess(cal, center=False) - mean) / scale
     x_ref = (preprocess(ref, center=False) - mean) / scale
     delay = round(MAX_DELAY_S * s.rate_hz)
@@ -118,6 +160,13 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
             est, x_cal, cal.stimulus, frame_shape=frame, method="prediction"
         )
         adapted_by_error = from_model_file(read_model(by_error))
+        guarded = with_novelty(est, _inputs(method, data.X_train))
+        online_same, _ = online_rmse(
+            guarded, x_train, first.stimulus, ~plateau, s.rate_hz, N_ALONG
+        )
+        online, shift = online_rmse(
+            guarded, x2_all, second.stimulus, t2, s.rate_hz, N_ALONG
+        )
         rows.append(
             {
                 "participant": p,
@@ -136,6 +185,9 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
                 "recalibrated_by_error": rmse(
                     adapted_by_error.predict(_inputs(method, x2)), y2
                 ),
+                "online_same_session": online_same,
+                "online": online,
+                "online_shift": list(shift),
                 "donning": donning._asdict(),
                 "found": asdict(found),
                 "found_by_reference": asdict(found_by_reference),
@@ -174,8 +226,11 @@ def run_adaptation(
         session (``recalibrated_by_reference``, with the gain fitted), against
         that recording aligned to the training recording
         (``recalibrated_aligned``, with the gain fitted) and by the model's error
-        (``recalibrated_by_error``); the donning; what each recalibration found;
-        the chosen hyperparameters.
+        (``recalibrated_by_error``); with the online adaptation of the Rust
+        control loop, unlabelled, on the whole same session
+        (``online_same_session``) and re-donned session (``online``, and its
+        final ``online_shift``); the donning; what each recalibration found; the
+        chosen hyperparameters.
     """
     s = TmgSettings() if settings is None else settings
     unknown = [m for m in methods if m not in ADAPTED_METHODS]
@@ -192,8 +247,9 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
     lines = [
         "| method | same session | re-donned | registration on the training "
         "recording | on a short reference | on a short reference aligned to the "
-        "training recording | model error | aligned / same session |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "training recording | model error | online, same session | online, "
+        "re-donned | aligned / same session |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
