@@ -271,6 +271,9 @@ class Controller:
     def shift(self) -> tuple[float, float] | None:
         """The online adaptation's shift estimate (along, around), or None."""
 
+    def set_shift(self, along: float, around: float) -> None:
+        """Set the online adaptation's shift estimate (clamped to its bounds)."""
+
     @property
     def config(self) -> ControlConfig:
         """The configuration."""

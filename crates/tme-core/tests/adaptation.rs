@@ -141,6 +141,11 @@ fn the_estimate_follows_a_turned_bracelet_and_stays_without_a_move() {
     assert!(a.abs() < 0.1 && b.abs() < 0.1, "({a}, {b}) without a move");
     still.reset();
     assert_eq!(still.shift(), Some((0.0, 0.0)));
+    still.set_shift(1.0, -9.0).unwrap();
+    assert_eq!(still.shift(), Some((1.0, -4.0))); // clamped to max_around
+    assert!(still.set_shift(f64::NAN, 0.0).is_err());
+    let mut off = Controller::new(model(noise), config(Value::Null)).unwrap();
+    assert!(off.set_shift(0.0, 0.0).is_err() && off.shift().is_none());
 }
 
 #[test]

@@ -498,6 +498,15 @@ impl Controller {
         Ok(d)
     }
 
+    /// Set the online adaptation's shift estimate (clamped to its bounds).
+    ///
+    /// Raises `tme.ConfigError` when the adaptation is off or a value is not finite.
+    fn set_shift(&self, along: f64, around: f64) -> PyResult<()> {
+        Ok(lock(&self.inner)
+            .set_shift(along, around)
+            .map_err(TmeError::from)?)
+    }
+
     /// The online adaptation's shift estimate `(along, around)`, taxels.
     ///
     /// None when the configuration's adaptation is off.

@@ -136,6 +136,8 @@ def _run_teleop(args: argparse.Namespace) -> None:
             seed=args.seed,
             n_participants=args.participants,
             parameters=args.parameters,
+            shift_taxels=args.shift,
+            adapt=args.adapt,
         )
     )
     teleop.reproduce(settings, args.out, args.quiet)
@@ -294,6 +296,22 @@ EXPERIMENTS = (
             _SCHEDULER,
             _out("teleop_trials.csv and the figure"),
             _PARAMETERS,
+            _option(
+                "--shift",
+                metavar="TAXELS",
+                type=float,
+                default=0.0,
+                help="rotate the bracelet by this many taxels around the forearm "
+                "between training and the tasks (default: 0.0)",
+            ),
+            _option(
+                "--adapt",
+                choices=("none", "calibrate", "online"),
+                default="none",
+                help="what the controllers do about the move: nothing, recalibrate "
+                "from a 6.6 s recording before the tasks, or adapt online "
+                "(default: none)",
+            ),
             _QUIET,
         ),
         _run_teleop,

@@ -252,6 +252,13 @@ impl ShiftTracker {
         (self.along, self.around)
     }
 
+    /// Sets the estimate, clamped to the bounds (e.g. to carry it from one session
+    /// to the next); the averages are kept.
+    pub(crate) fn set_shift(&mut self, along: f64, around: f64) {
+        self.along = along.clamp(-self.s.max_along, self.s.max_along);
+        self.around = around.clamp(-self.s.max_around, self.s.max_around);
+    }
+
     /// The speed of the last move, taxels per second.
     pub(crate) fn speed(&self) -> f64 {
         self.speed

@@ -264,6 +264,31 @@ impl Controller {
         self.tracker.as_ref().map(ShiftTracker::shift)
     }
 
+    /// Sets the online adaptation's shift estimate (along, around), clamped to
+    /// `adaptation.max_along` and `max_around`: to start from where an earlier
+    /// session ended, or from a recalibration. An [`Error::Config`] when the
+    /// adaptation is off, or a value is not finite.
+    pub fn set_shift(&mut self, along: f64, around: f64) -> Result<(), Error> {
+        if !(along.is_finite() && around.is_finite()) {
+            return Err(Error::config(
+                "adaptation shift",
+                "finite numbers (along, around)",
+                format!("({along}, {around})"),
+            ));
+        }
+        match &mut self.tracker {
+            Some(t) => {
+                t.set_shift(along, around);
+                Ok(())
+            }
+            None => Err(Error::config(
+                "adaptation.enabled",
+                "true, to set the adaptation's shift",
+                "an adaptation that is off",
+            )),
+        }
+    }
+
     /// The novelty score of the last valid frame's input (docs/control.md, "Input
     /// novelty"); NaN before the first one, or when the guard is off.
     pub fn novelty_score(&self) -> f64 {

@@ -31,6 +31,7 @@ from ..common import (
     recorded_warnings,
     rmse,
 )
+from .adapting import ADAPT, adaptation_config, adapted_model, short_recording
 from .participant import ParticipantSettings, ScriptedParticipant
 from .trial import (
     OracleController,
@@ -97,6 +98,14 @@ class TeleopSettings:
     world : WorldConfig, default=WorldConfig()
     plot_task : int, default=7
         Index of the task whose traces are recorded for participant 0.
+    shift_taxels : float, default=0.0
+        A rotation of the bracelet around the forearm, in taxels, between the
+        training and the task session, on top of the session's own shift drawn
+        from ``session_shift``.
+    adapt : {"none", "calibrate", "online"}, default="none"
+        What the controllers do about it (:mod:`.adapting`): nothing; a
+        recalibration from a short recording before the tasks; or the control
+        loop's online adaptation, its estimate carried from task to task.
 
     Raises
     ------
@@ -125,6 +134,8 @@ class TeleopSettings:
     participant: ParticipantSettings | None = None
     world: WorldConfig = field(default_factory=WorldConfig)
     plot_task: int = 7
+    shift_taxels: float = 0.0
+    adapt: str = "none"
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -144,6 +155,12 @@ class TeleopSettings:
             raise ValueError("tasks is empty")
         put("tme_ranks", tuple((int(g), int(e)) for g, e in self.tme_ranks))
         put("rr_alphas", tuple(float(a) for a in self.rr_alphas))
+        shift = self.shift_taxels
+        if not (isinstance(shift, int | float) and np.isfinite(shift)):
+            raise ValueError(f"shift_taxels must be finite; found {shift!r}")
+        put("shift_taxels", float(self.shift_taxels))
+        if self.adapt not in ADAPT:
+            raise ValueError(f"adapt must be one of {ADAPT}; found {self.adapt!r}")
         if self.parameters is None:  # accepted for "the defaults"
             put("parameters", TMGParameters())
         if self.participant is None:
@@ -189,6 +206,11 @@ class TrainedModels:
         Method -> warning categories raised while fitting.
     n_train : int
         Training samples used.
+    frames, stimulus : ndarray, optional
+        Every frame of the training recording as model inputs (filtered, divided
+        by ``scale``), and its cue.
+    train_inputs : dict, optional
+        Method -> the inputs the method was fitted on (its own shape).
     """
 
     models: dict[str, Any]
@@ -200,6 +222,9 @@ class TrainedModels:
     train_time: dict[str, float]
     warnings: dict[str, tuple[str, ...]]
     n_train: int
+    frames: NDArray[np.float64] | None = None
+    stimulus: NDArray[np.float64] | None = None
+    train_inputs: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
 
 def train_models(
@@ -234,7 +259,7 @@ def train_models(
     cycle = np.floor(stamps / TELEOP_PROTOCOL.cycle_s).astype(np.int64)
     groups = cycle // len(TELEOP_MOVEMENTS)
     n = len(Xtr)
-    out = TrainedModels({}, {}, scale, {}, {}, {}, {}, {}, n)
+    out = TrainedModels({}, {}, scale, {}, {}, {}, {}, {}, n, X / scale, rec.stimulus)
     k = len(TELEOP_MOVEMENTS)
     specs: dict[str, tuple[Callable[..., Any], list[dict[str, Any]], NDArray, dict]] = {
         "TME": (
@@ -271,6 +296,7 @@ def train_models(
         out.warnings[method] = tuple(caught)
         out.models[method] = est
         out.model_bytes[method] = est.to_bytes()
+        out.train_inputs[method] = Xin
         out.hyperparameters[method] = params
         out.cv[method] = cv
         test_in = Xte if method == "TME" else Xte.reshape(len(Xte), -1)
@@ -345,13 +371,38 @@ def _run_participant(
     shift_rng = np.random.default_rng(
         np.random.SeedSequence(s.seed, spawn_key=(pid, 1))
     )
-    shifted = anatomy.shifted(shift_rng.normal(0, p.session_shift, 2))
+    drawn = shift_rng.normal(0, p.session_shift, 2)
+    shifted = anatomy.shifted(drawn + np.array([0.0, s.shift_taxels]))
     scale = models.scale if models is not None else 1.0
+    reference = calibration = None
+    if s.adapt == "calibrate" and models is not None:
+        # the short protocol in the training session and again after the move,
+        # each from a stream of its own
+        def stream(key: int) -> np.random.Generator:
+            seq = np.random.SeedSequence(s.seed, spawn_key=(pid, key))
+            return np.random.default_rng(seq)
+
+        reference = short_recording(anatomy, s.rate_hz, stream(3), s.cutoff_hz, scale)
+        calibration = short_recording(shifted, s.rate_hz, stream(4), s.cutoff_hz, scale)
     trials, traces = [], {}
     for method in s.methods:
         # Each method's tasks are one session: the time-dependent mechanisms
         # (drift, creep, fatigue) start afresh for it and run through its tasks.
         session = shifted.with_rate(s.rate_hz)
+        carried: tuple[float, float] | None = None
+        model = None
+        if method != "oracle":
+            assert models is not None and models.frames is not None
+            recorded = (models.frames, models.stimulus, models.train_inputs[method])
+            model = adapted_model(
+                method,
+                models.model_bytes[method],
+                s.adapt,
+                recorded,  # type: ignore[arg-type]
+                reference,
+                calibration,
+                s.rate_hz,
+            )
         for ti, task in enumerate(s.tasks):
             person = ScriptedParticipant(
                 session,
@@ -367,11 +418,15 @@ def _run_participant(
                 cfg = controller_config(s.rate_hz, 1.0, task.holding, cutoff_hz=None)
                 ctrl: Any = OracleController(make_oracle(cfg), person)
             else:
-                assert models is not None
+                assert model is not None
                 cfg = controller_config(
                     s.rate_hz, 1.0 / scale, task.holding, cutoff_hz=s.cutoff_hz
                 )
-                ctrl = make(models.model_bytes[method], cfg)
+                if s.adapt == "online":
+                    cfg["adaptation"] = adaptation_config(method)
+                ctrl = make(model, cfg)
+                if carried is not None:  # the session goes on: so does the estimate
+                    ctrl.set_shift(*carried)
             record = pid == 0 and ti == plotted
             trial = run_trial(
                 ctrl,
@@ -386,6 +441,8 @@ def _run_participant(
             if record:
                 traces[method] = trial.trace or {}
                 trial.trace = None
+            if s.adapt == "online" and method != "oracle":
+                carried = ctrl.shift
             trials.append(trial)
     now = time.perf_counter()
     return _ParticipantRun(training, trials, traces, t_trials - t_part, now - t_trials)
