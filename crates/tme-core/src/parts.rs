@@ -261,29 +261,44 @@ impl Novelty {
     /// the squared Mahalanobis distance under the low-rank Gaussian. O(q P), no
     /// allocation; the lengths are the caller's to match (shorter ones are cut).
     pub fn score(&self, x: &[f64], mean: Option<&[f64]>) -> f64 {
-        let p = x.len();
-        let centred = |j: usize| match mean {
-            Some(m) => x[j] - m[j],
-            None => x[j],
-        };
-        let mut norm2 = 0.0;
-        for j in 0..p {
-            let z = centred(j);
-            norm2 += z * z;
+        // one monomorphised loop per case: no branch on `mean` inside it
+        match mean {
+            Some(m) => self.score_of(x.len(), |j| x[j] - m[j]),
+            None => self.score_of(x.len(), |j| x[j]),
         }
+    }
+
+    fn score_of(&self, p: usize, z: impl Fn(usize) -> f64) -> f64 {
+        let norm2 = sum4(p, |j| {
+            let v = z(j);
+            v * v
+        });
         let mut explained = 0.0;
         let mut score = 0.0;
         for (u, &lambda) in self.basis.chunks_exact(p.max(1)).zip(&self.variance) {
-            let mut dot = 0.0;
-            for (j, &uj) in u.iter().enumerate() {
-                dot += uj * centred(j);
-            }
+            let dot = sum4(p, |j| u[j] * z(j));
             explained += dot * dot;
             score += dot * dot / lambda;
         }
         // rounding can take the remainder a little below zero
         score + (norm2 - explained).max(0.0) / self.residual
     }
+}
+
+/// `sum_j f(j)` over j < n, in four running sums: a single sum waits on each
+/// addition's latency, four keep the adder busy (about 3x faster for n = 320).
+fn sum4(n: usize, f: impl Fn(usize) -> f64) -> f64 {
+    let mut acc = [0.0f64; 4];
+    let full = n - n % 4;
+    for j in (0..full).step_by(4) {
+        for (k, a) in acc.iter_mut().enumerate() {
+            *a += f(j + k);
+        }
+    }
+    for j in full..n {
+        acc[0] += f(j);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 #[cfg(test)]

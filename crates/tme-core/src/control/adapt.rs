@@ -140,26 +140,32 @@ impl AdaptationConfig {
 /// Frames of `rows` x `columns` read at (i + along, j + around): linear
 /// interpolation along each mode, the edge held along (the sensor ends there) and
 /// wrapped around (the bracelet's ring), as `tme.registration.map_frames`.
+/// `columns_at` (length 2 * columns) is scratch for the columns' indices.
 pub(crate) fn map_frame(
     x: &[f64],
     rows: usize,
     columns: usize,
-    along: f64,
-    around: f64,
+    (along, around): (f64, f64),
+    columns_at: &mut [usize],
     out: &mut [f64],
 ) {
     let (r0, rf) = split(along);
     let (c0, cf) = split(around);
-    for i in 0..rows {
+    let (left, right) = columns_at.split_at_mut(columns);
+    for j in 0..columns {
+        let pos = j as i64 + c0;
+        left[j] = wrap(pos, columns);
+        right[j] = wrap(pos + 1, columns);
+    }
+    for (i, out_row) in out.chunks_exact_mut(columns).take(rows).enumerate() {
         let pos = i as i64 + r0;
-        let (ia, ib) = (clamp(pos, rows), clamp(pos + 1, rows));
-        for j in 0..columns {
-            let pos = j as i64 + c0;
-            let (ja, jb) = (wrap(pos, columns), wrap(pos + 1, columns));
-            let at = |r: usize, c: usize| x[r * columns + c];
-            let top = (1.0 - cf) * at(ia, ja) + cf * at(ia, jb);
-            let bottom = (1.0 - cf) * at(ib, ja) + cf * at(ib, jb);
-            out[i * columns + j] = (1.0 - rf) * top + rf * bottom;
+        let top = &x[clamp(pos, rows) * columns..][..columns];
+        let bottom = &x[clamp(pos + 1, rows) * columns..][..columns];
+        for (j, o) in out_row.iter_mut().enumerate() {
+            let (ja, jb) = (left[j], right[j]);
+            let upper = (1.0 - cf) * top[ja] + cf * top[jb];
+            let lower = (1.0 - cf) * bottom[ja] + cf * bottom[jb];
+            *o = (1.0 - rf) * upper + rf * lower;
         }
     }
 }
@@ -222,6 +228,7 @@ pub(crate) struct ShiftTracker {
     /// The last move's speed, taxels per second.
     speed: f64,
     mapped: Vec<f64>,
+    columns_at: Vec<usize>,
 }
 
 impl ShiftTracker {
@@ -236,6 +243,7 @@ impl ShiftTracker {
             max_step: s.max_rate * dt,
             speed: 0.0,
             mapped: vec![0.0; s.rows * s.columns],
+            columns_at: vec![0; 2 * s.columns],
         }
     }
 
@@ -278,9 +286,20 @@ impl ShiftTracker {
         let free = (rows * columns).saturating_sub(novelty.n_components()) as f64;
         for (score, (da, dc)) in scores.iter_mut().zip(STENCIL) {
             let (a, c) = (self.along + da * h, self.around + dc * h);
-            map_frame(x, rows, columns, a, c, &mut self.mapped);
+            map_frame(
+                x,
+                rows,
+                columns,
+                (a, c),
+                &mut self.columns_at,
+                &mut self.mapped,
+            );
+            if let Some(m) = mean {
+                // centred once here, not once per direction inside the score
+                self.mapped.iter_mut().zip(m).for_each(|(v, m)| *v -= m);
+            }
             let w = noise_gain(a) * noise_gain(c);
-            *score = novelty.score(&self.mapped, mean) + free * (1.0 - w);
+            *score = novelty.score(&self.mapped, None) + free * (1.0 - w);
         }
         if !scores.iter().all(|v| v.is_finite()) {
             self.speed = 0.0;
@@ -329,8 +348,16 @@ impl ShiftTracker {
     }
 
     /// `x` mapped by the current estimate into `out`.
-    pub(crate) fn apply(&self, x: &[f64], out: &mut [f64]) {
-        map_frame(x, self.s.rows, self.s.columns, self.along, self.around, out);
+    pub(crate) fn apply(&mut self, x: &[f64], out: &mut [f64]) {
+        let shift = (self.along, self.around);
+        map_frame(
+            x,
+            self.s.rows,
+            self.s.columns,
+            shift,
+            &mut self.columns_at,
+            out,
+        );
     }
 }
 
@@ -343,14 +370,15 @@ mod tests {
         let (rows, columns) = (3, 4);
         let x: Vec<f64> = (0..12).map(f64::from).collect();
         let mut out = vec![0.0; 12];
-        map_frame(&x, rows, columns, 0.0, 1.0, &mut out);
+        let mut at = vec![0; 8];
+        map_frame(&x, rows, columns, (0.0, 1.0), &mut at, &mut out);
         assert_eq!(&out[..4], &[1.0, 2.0, 3.0, 0.0]);
-        map_frame(&x, rows, columns, 1.0, 0.0, &mut out);
+        map_frame(&x, rows, columns, (1.0, 0.0), &mut at, &mut out);
         assert_eq!(
             &out[..],
             &[4., 5., 6., 7., 8., 9., 10., 11., 8., 9., 10., 11.]
         );
-        map_frame(&x, rows, columns, -0.5, -0.25, &mut out);
+        map_frame(&x, rows, columns, (-0.5, -0.25), &mut at, &mut out);
         // row 0 held at the edge; column -0.25 mixes column 3 (wrapped) and 0
         assert!((out[0] - (0.25 * 3.0 + 0.75 * 0.0)).abs() < 1e-12);
         assert!((out[4] - (0.5 * out[0] + 0.5 * (0.25 * 7.0 + 0.75 * 4.0))).abs() < 1e-12);
