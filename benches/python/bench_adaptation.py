@@ -129,8 +129,9 @@ def main() -> int:
                 "--model", str(folder / "model.tme"), "--config", str(path),
             ]  # fmt: skip
             done = subprocess.run(cmd, capture_output=True, text=True, check=True)
-            lines = [ln for ln in done.stdout.splitlines() if "p50" in ln]
-            print(f"  {name}: {lines[0].strip() if lines else done.stdout.strip()}")
+            lines = [ln for ln in done.stdout.splitlines() if ln.startswith("step ")]
+            shown = " ".join(lines[0].split()[1:3]) if lines else done.stdout.strip()
+            print(f"  {name:18s} p50, p99 (ns): {shown}")
     return 0
 
 
