@@ -31,6 +31,7 @@ from .registration import (
     map_frames,
     move_matrices,
     register,
+    search_moves,
     shift_matrix,
 )
 from .validation import finite_array
@@ -226,16 +227,6 @@ def estimate_shift(
     """
     model_ = _as_model(model, frame_shape)
     x, y, at_rest = _check_data(model_, frames, targets, rest)
-    for name, value in (
-        ("max_along", max_along),
-        ("max_around", max_around),
-        ("step", step),
-        ("fine_step", fine_step),
-    ):
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be finite and >= 0; found {value!r}")
-    if step <= 0 or fine_step <= 0:
-        raise ValueError(f"step and fine_step must be > 0; found {step}, {fine_step}")
 
     def score(along: float, around: float) -> tuple[float, NDArray]:
         p = model_.predict(map_frames(x, along, around))
@@ -244,27 +235,9 @@ def estimate_shift(
         )
         return _rmse(p + offset, y), offset
 
-    def grid(centre: float, half: float, spacing: float) -> NDArray:
-        k = int(np.floor(half / spacing + 1e-9))
-        return centre + spacing * np.arange(-k, k + 1)
-
-    best = (np.inf, 0.0, 0.0, np.zeros(y.shape[1]))
-    for along in grid(0.0, max_along, step):
-        for around in grid(0.0, max_around, step):
-            err, off = score(along, around)
-            if err < best[0]:
-                best = (err, along, around, off)
-    _, a0, b0 = best[:3]
-    for along in grid(a0, step, fine_step):
-        if abs(along) > max_along + 1e-12:
-            continue
-        for around in grid(b0, step, fine_step):
-            if abs(around) > max_around + 1e-12:
-                continue
-            err, off = score(along, around)
-            if err < best[0]:
-                best = (err, along, around, off)
-    err, along, around, offset = best
+    err, along, around, offset = search_moves(
+        score, max_along, max_around, step, fine_step
+    )
     before = _rmse(model_.predict(x), y)
     return Recalibration(
         float(along), float(around), [float(v) for v in offset], before, err, len(x)

@@ -13,14 +13,23 @@ into the next one's window of a short protocol.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .validation import finite_array
 
-__all__ = ["Reference", "Registration", "map_frames", "register", "shift_matrix"]
+__all__ = [
+    "Reference",
+    "Registration",
+    "map_frames",
+    "register",
+    "search_moves",
+    "shift_matrix",
+]
 
 
 def shift_matrix(n: int, shift: float, circular: bool) -> NDArray[np.float64]:
@@ -244,6 +253,52 @@ def _grid(centre: float, half: float, spacing: float) -> NDArray[np.float64]:
     return centre + spacing * np.arange(-k, k + 1)
 
 
+def search_moves(
+    score: Callable[[float, float], tuple[float, Any]],
+    max_along: float,
+    max_around: float,
+    step: float,
+    fine_step: float,
+) -> tuple[float, float, float, Any]:
+    """The move of the lowest ``score(along, around)[0]``: every move on a grid
+    ``step`` apart within ``max_along`` rows and ``max_around`` columns, then a
+    grid ``fine_step`` apart around the best, within the same bounds.
+
+    The bounds are checked first (finite, >= 0; the steps > 0): a ValueError
+    names the one that is not.
+
+    Returns
+    -------
+    error, along, around, extra
+        The lowest score, its move, and the second item ``score`` returned there.
+    """
+    for name, value in (
+        ("max_along", max_along),
+        ("max_around", max_around),
+        ("step", step),
+        ("fine_step", fine_step),
+    ):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0; found {value!r}")
+    if step <= 0 or fine_step <= 0:
+        raise ValueError(f"step and fine_step must be > 0; found {step}, {fine_step}")
+    best: tuple[float, float, float, Any] = (np.inf, 0.0, 0.0, None)
+    for along in _grid(0.0, max_along, step):
+        for around in _grid(0.0, max_around, step):
+            err, extra = score(float(along), float(around))
+            if err < best[0]:
+                best = (err, float(along), float(around), extra)
+    _, a0, b0, _ = best
+    for along in _grid(a0, step, fine_step):
+        for around in _grid(b0, step, fine_step):
+            if abs(along) > max_along + 1e-12 or abs(around) > max_around + 1e-12:
+                continue
+            err, extra = score(float(along), float(around))
+            if err < best[0]:
+                best = (err, float(along), float(around), extra)
+    return best
+
+
 def register(
     reference: Reference,
     frames: ArrayLike,
@@ -308,16 +363,6 @@ def register(
             f"reference must be a tme.registration.Reference; found "
             f"{type(reference).__name__}"
         )
-    for name, value in (
-        ("max_along", max_along),
-        ("max_around", max_around),
-        ("step", step),
-        ("fine_step", fine_step),
-    ):
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be finite and >= 0; found {value!r}")
-    if step <= 0 or fine_step <= 0:
-        raise ValueError(f"step and fine_step must be > 0; found {step}, {fine_step}")
     new = Reference.from_recording(frames, targets, max_delay)
     if new.patterns.shape != reference.patterns.shape:
         raise ValueError(
@@ -339,21 +384,7 @@ def register(
             gain = float(np.sum(mapped * ref)) / mm if mm > 0 else 0.0
         return float(np.sum((ref - gain * mapped) ** 2)) / norm, gain
 
-    best = (np.inf, 0.0, 0.0, 1.0)
-    for along in _grid(0.0, max_along, step):
-        for around in _grid(0.0, max_around, step):
-            err, gain = fit(along, around)
-            if err < best[0]:
-                best = (err, float(along), float(around), gain)
-    _, a0, b0, _ = best
-    for along in _grid(a0, step, fine_step):
-        for around in _grid(b0, step, fine_step):
-            if abs(along) > max_along + 1e-12 or abs(around) > max_around + 1e-12:
-                continue
-            err, gain = fit(along, around)
-            if err < best[0]:
-                best = (err, float(along), float(around), gain)
-    err, along, around, gain = best
+    err, along, around, gain = search_moves(fit, max_along, max_around, step, fine_step)
     level = reference.rest - gain * map_frames(new.rest, along, around)
     unmoved = float(np.sum((ref - new.patterns) ** 2)) / norm
     return Registration(along, around, gain, level, err, unmoved)

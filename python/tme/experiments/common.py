@@ -25,6 +25,7 @@ __all__ = [
     "fit_gp",
     "iterate",
     "markdown_table",
+    "method_inputs",
     "progress_lines",
     "pyplot",
     "recorded_warnings",
@@ -77,6 +78,19 @@ def rmse(a: ArrayLike, b: ArrayLike) -> float:
     2.8284271247461903
     """
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def method_inputs(method: str, frames: NDArray) -> NDArray:
+    """Frames as ``method`` reads them: flattened for ridge regression (``"RR"``),
+    as they are for the tensor methods.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> method_inputs("RR", np.zeros((5, 8, 40))).shape
+    (5, 320)
+    """
+    return frames.reshape(len(frames), -1) if method == "RR" else frames
 
 
 def evenly_spaced(n: int, at_most: int | None) -> NDArray[np.intp]:

@@ -45,10 +45,6 @@ def short_recording(
     return preprocess(rec, cutoff_hz=cutoff_hz, center=False) / scale, rec.stimulus
 
 
-def _inputs(method: str, frames: NDArray) -> NDArray:
-    return frames.reshape(len(frames), -1) if method == "RR" else frames
-
-
 def adapted_model(
     method: str,
     model: bytes,

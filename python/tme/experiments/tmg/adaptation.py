@@ -33,7 +33,7 @@ from ...loading import from_model_file
 from ...novelty import with_novelty
 from ...parallel import iter_tasks
 from ...recalibration import recalibrate, with_reference
-from ..common import rmse
+from ..common import method_inputs, rmse
 from .methods import ParticipantData, cv_groups, fit_estimator
 from .settings import TmgSettings
 
@@ -55,10 +55,6 @@ _COLUMNS = (
 #: The longest delay of the cue tried for a recording's patterns (seconds): the
 #: participant's reaction, the contraction's rise and the 1 Hz low-pass.
 MAX_DELAY_S = 1.5
-
-
-def _inputs(method: str, frames: NDArray) -> NDArray:
-    return frames.reshape(len(frames), -1) if method == "RR" else frames
 
 
 def online_rmse(
@@ -160,7 +156,7 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
             est, x_cal, cal.stimulus, frame_shape=frame, method="prediction"
         )
         adapted_by_error = from_model_file(read_model(by_error))
-        guarded = with_novelty(est, _inputs(method, data.X_train))
+        guarded = with_novelty(est, method_inputs(method, data.X_train))
         online_same, _ = online_rmse(
             guarded, x_train, first.stimulus, ~plateau, s.rate_hz, N_ALONG
         )
@@ -172,18 +168,19 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
                 "participant": p,
                 "method": method,
                 "same_session": rmse(
-                    est.predict(_inputs(method, data.X_test)), first.stimulus[~plateau]
+                    est.predict(method_inputs(method, data.X_test)),
+                    first.stimulus[~plateau],
                 ),
-                "redonned": rmse(est.predict(_inputs(method, x2)), y2),
-                "recalibrated": rmse(adapted.predict(_inputs(method, x2)), y2),
+                "redonned": rmse(est.predict(method_inputs(method, x2)), y2),
+                "recalibrated": rmse(adapted.predict(method_inputs(method, x2)), y2),
                 "recalibrated_by_reference": rmse(
-                    adapted_by_reference.predict(_inputs(method, x2)), y2
+                    adapted_by_reference.predict(method_inputs(method, x2)), y2
                 ),
                 "recalibrated_aligned": rmse(
-                    adapted_aligned.predict(_inputs(method, x2)), y2
+                    adapted_aligned.predict(method_inputs(method, x2)), y2
                 ),
                 "recalibrated_by_error": rmse(
-                    adapted_by_error.predict(_inputs(method, x2)), y2
+                    adapted_by_error.predict(method_inputs(method, x2)), y2
                 ),
                 "online_same_session": online_same,
                 "online": online,
