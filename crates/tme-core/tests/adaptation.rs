@@ -6,7 +6,7 @@
 use serde_json::{json, Value};
 use tme_core::control::{ControlConfig, Controller, FLAG_SHIFT_MOVING};
 use tme_core::{Error, Model};
-use tme_testkit::{f64_tensor, FileSpec, Rng};
+use tme_testkit::{control_config, f64_tensor, FileSpec, Rng};
 
 const ROWS: usize = 8;
 const COLS: usize = 40;
@@ -27,6 +27,23 @@ fn bump(row: f64, col: f64, around: f64) -> Vec<f64> {
     out
 }
 
+/// A trr model file of 8 x 40 frames with 4 outputs, no novelty score.
+fn plain_file() -> FileSpec {
+    let mut f = FileSpec::new("trr", &[ROWS, COLS], 1, 4);
+    f.push(f64_tensor("expert.0.bias", &[4], &[0.0; 4]));
+    f.push(f64_tensor(
+        "expert.0.factor.0",
+        &[4, 1, ROWS],
+        &[0.1; 4 * ROWS],
+    ));
+    f.push(f64_tensor(
+        "expert.0.factor.1",
+        &[4, 1, COLS],
+        &[0.1; 4 * COLS],
+    ));
+    f
+}
+
 /// A trr model of 8 x 40 frames with 4 outputs, and a novelty score whose span is
 /// the four bumps (orthonormalised), variance 1 each, residual variance that of
 /// uniform noise in [-noise, noise], noise^2 / 3.
@@ -41,18 +58,7 @@ fn model(noise: f64) -> Model {
         let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         basis.push(v.iter().map(|x| x / norm).collect());
     }
-    let mut f = FileSpec::new("trr", &[ROWS, COLS], 1, 4);
-    f.push(f64_tensor("expert.0.bias", &[4], &[0.0; 4]));
-    f.push(f64_tensor(
-        "expert.0.factor.0",
-        &[4, 1, ROWS],
-        &[0.1; 4 * ROWS],
-    ));
-    f.push(f64_tensor(
-        "expert.0.factor.1",
-        &[4, 1, COLS],
-        &[0.1; 4 * COLS],
-    ));
+    let mut f = plain_file();
     f.push(f64_tensor(
         "novelty.basis",
         &[4, ROWS, COLS],
@@ -86,21 +92,8 @@ fn stream(n: usize, around: f64, noise: f64, seed: u64) -> Vec<Vec<f64>> {
 }
 
 fn config(adaptation: Value) -> ControlConfig {
-    let v = json!({
-        "rate_hz": 100.0,
-        "arm": {
-            "forward":  {"output": 0, "threshold": 0.2, "gain": 0.5},
-            "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
-            "max_velocity": 0.25
-        },
-        "hand": {
-            "close": {"output": 2, "threshold": 0.2, "gain": 1.5},
-            "open":  {"output": 3, "threshold": 0.2, "gain": 1.5},
-            "max_rate": 1.0
-        },
-        "adaptation": adaptation
-    });
-    ControlConfig::from_json(&v.to_string()).unwrap()
+    let text = control_config(100.0, json!({"adaptation": adaptation}));
+    ControlConfig::from_json(&text).unwrap()
 }
 
 /// The estimate after running `frames`, and the largest move of one step.
@@ -186,19 +179,7 @@ fn a_fast_estimate_is_flagged_and_can_fall_back() {
 
 #[test]
 fn the_adaptation_needs_a_score_frames_and_valid_settings() {
-    let mut f = FileSpec::new("trr", &[ROWS, COLS], 1, 4);
-    f.push(f64_tensor("expert.0.bias", &[4], &[0.0; 4]));
-    f.push(f64_tensor(
-        "expert.0.factor.0",
-        &[4, 1, ROWS],
-        &[0.1; 4 * ROWS],
-    ));
-    f.push(f64_tensor(
-        "expert.0.factor.1",
-        &[4, 1, COLS],
-        &[0.1; 4 * COLS],
-    ));
-    let plain = Model::from_bytes(&f.to_bytes()).unwrap();
+    let plain = Model::from_bytes(&plain_file().to_bytes()).unwrap();
     let key_of = |r: Result<Controller, Error>| match r {
         Err(Error::Config { key, .. }) => key,
         other => panic!("expected a configuration error, got {other:?}"),

@@ -2,10 +2,10 @@
 //! refused when malformed, the score's formula, and the controller's guard (flag,
 //! counter, fallback).
 
-use serde_json::json;
+use serde_json::{json, Value};
 use tme_core::control::{ControlConfig, Controller, FLAG_NOVEL_INPUT};
 use tme_core::{Error, FormatErrorKind as K, Model, ModelFile};
-use tme_testkit::{f64_tensor, FileSpec};
+use tme_testkit::{control_config, f64_tensor, FileSpec};
 
 /// y = x (4 inputs, 4 outputs) centred on `mean`, with a novelty score whose one
 /// direction is the first input (variance 4), every other direction variance 1, and
@@ -120,22 +120,9 @@ fn a_malformed_novelty_score_is_refused() {
     assert_eq!(K::NotPositive.name(), "not_positive");
 }
 
-fn config(novelty: serde_json::Value) -> ControlConfig {
-    let v = json!({
-        "rate_hz": 100.0,
-        "arm": {
-            "forward":  {"output": 0, "threshold": 0.2, "gain": 0.5},
-            "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
-            "max_velocity": 0.25
-        },
-        "hand": {
-            "close": {"output": 2, "threshold": 0.2, "gain": 1.5},
-            "open":  {"output": 3, "threshold": 0.2, "gain": 1.5},
-            "max_rate": 1.0
-        },
-        "novelty": novelty
-    });
-    ControlConfig::from_json(&v.to_string()).unwrap()
+fn config(novelty: Value) -> ControlConfig {
+    let text = control_config(100.0, json!({"novelty": novelty}));
+    ControlConfig::from_json(&text).unwrap()
 }
 
 #[test]

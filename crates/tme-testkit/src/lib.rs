@@ -9,6 +9,7 @@
 //! - [`random_spd`]: a random symmetric positive definite matrix (a covariance);
 //! - [`Spec`] and [`model_file`]: a valid random model of any kind and size;
 //! - [`Counting`]: a counting global allocator for the allocation tests;
+//! - [`control_config`]: a control configuration with the channels tests share;
 //! - [`malformed_corpus`]: the malformed-file corpus and its expected errors.
 //!
 //! ```
@@ -25,12 +26,14 @@
 #![deny(missing_docs)]
 
 mod alloc;
+mod control;
 mod corpus;
 mod file;
 mod random;
 mod rng;
 
 pub use alloc::{allocations, peak_bytes_during, Counting};
+pub use control::control_config;
 pub use corpus::{corpus_dir, malformed_corpus, CorpusFile};
 pub use file::{f32_tensor, f64_tensor, FileSpec, Tensor};
 pub use random::{model_file, random_model, random_spd, Spec};
