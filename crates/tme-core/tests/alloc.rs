@@ -8,6 +8,17 @@ use tme_testkit::{allocations, model_file, peak_bytes_during, Counting, Rng, Spe
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The tactile-sized tme model: 8 x 40 inputs, 6 experts of rank 2, 6 outputs.
+fn tactile_spec() -> Spec {
+    Spec {
+        input_shape: vec![8, 40],
+        n_experts: 6,
+        n_outputs: 6,
+        expert_ranks: vec![2; 6],
+        ..Spec::small_tme()
+    }
+}
+
 #[test]
 fn the_counter_sees_allocations() {
     let before = allocations();
@@ -123,13 +134,7 @@ fn folding_a_small_last_mode_stays_near_p_values() {
 fn control_steps_do_not_allocate() {
     const STEPS: usize = 5_000;
     const ROUNDS: u64 = STEPS as u64 / 100;
-    let spec = Spec {
-        input_shape: vec![8, 40],
-        n_experts: 6,
-        n_outputs: 6,
-        expert_ranks: vec![2; 6],
-        ..Spec::small_tme()
-    };
+    let spec = tactile_spec();
     let model = Model::from_bytes(&model_file(&spec).to_bytes()).unwrap();
     let text = |filter: &str, scale: f64| {
         format!(
@@ -218,13 +223,7 @@ fn control_steps_do_not_allocate() {
 #[test]
 fn the_novelty_guard_does_not_allocate() {
     use tme_testkit::f64_tensor;
-    let spec = Spec {
-        input_shape: vec![8, 40],
-        n_experts: 6,
-        n_outputs: 6,
-        expert_ranks: vec![2; 6],
-        ..Spec::small_tme()
-    };
+    let spec = tactile_spec();
     let mut file = model_file(&spec);
     let mut rng = Rng::new(9);
     file.push(f64_tensor("novelty.basis", &[8, 8, 40], &rng.vec(8 * 320)));
