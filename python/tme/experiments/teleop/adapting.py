@@ -38,10 +38,16 @@ def short_recording(
     rng: np.random.Generator,
     cutoff_hz: float,
     scale: float,
+    in_place: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The short protocol recorded on ``anatomy``, as model inputs (filtered,
-    divided by ``scale``), and its cue."""
-    rec = simulate_recording(anatomy, SHORT_PROTOCOL, rate_hz, rng)
+    divided by ``scale``), and its cue.
+
+    A recording of the simulator sits a little off its anatomy (each repetition
+    draws a shift of s.d. ``session_shift``); with ``in_place`` it does not: the
+    recording made just before the tasks, where the tasks' bracelet is."""
+    shifts = np.zeros((SHORT_PROTOCOL.n_repetitions, 2)) if in_place else None
+    rec = simulate_recording(anatomy, SHORT_PROTOCOL, rate_hz, rng, shifts=shifts)
     return preprocess(rec, cutoff_hz=cutoff_hz, center=False) / scale, rec.stimulus
 
 

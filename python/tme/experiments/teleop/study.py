@@ -383,7 +383,9 @@ def _run_participant(
             return np.random.default_rng(seq)
 
         reference = short_recording(anatomy, s.rate_hz, stream(3), s.cutoff_hz, scale)
-        calibration = short_recording(shifted, s.rate_hz, stream(4), s.cutoff_hz, scale)
+        calibration = short_recording(
+            shifted, s.rate_hz, stream(4), s.cutoff_hz, scale, in_place=True
+        )
     trials, traces = [], {}
     for method in s.methods:
         # Each method's tasks are one session: the time-dependent mechanisms
