@@ -8,6 +8,8 @@ from numpy.typing import ArrayLike, NDArray
 from typing_extensions import Self, disjoint_base
 
 __all__ = [
+    "FLAG_NOVEL_INPUT",
+    "FLAG_SHIFT_MOVING",
     "Command",
     "CommandMapper",
     "ControlConfig",
