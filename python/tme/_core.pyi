@@ -181,7 +181,7 @@ class Command:
 
     @property
     def flags(self) -> int:
-        """What the controller reports of the step, as bits (`FLAG_*`)."""
+        """What the controller reports of the step, as bits."""
 
     def __eq__(self, other: object, /) -> bool: ...
     __hash__: ClassVar[None]  # type: ignore[assignment]
@@ -263,15 +263,15 @@ class Controller:
 
     @property
     def stats(self) -> _ControlStats:
-        """Counts of steps, invalid inputs, failed predictions and novel inputs."""
+        """Counts of what the controller has seen."""
 
     @property
     def novelty_score(self) -> float:
-        """The novelty score of the last valid frame's input (NaN if none)."""
+        """The novelty score of the last valid frame's input."""
 
     @property
     def shift(self) -> tuple[float, float] | None:
-        """The online adaptation's shift estimate (along, around), or None."""
+        """The online adaptation's shift estimate `(along, around)`, taxels."""
 
     def set_shift(self, along: float, around: float) -> None:
         """Set the online adaptation's shift estimate (clamped to its bounds)."""

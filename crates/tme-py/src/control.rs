@@ -481,8 +481,7 @@ impl Controller {
         PyArray1::from_vec(py, activations)
     }
 
-    /// Counts of steps, invalid inputs, failed predictions, novel inputs and shift
-    /// warnings.
+    /// Counts of what the controller has seen.
     ///
     /// `steps`, `invalid_inputs`, `failed_predictions`, `novel_inputs` and
     /// `shift_warnings`, since construction or the last `reset`.
