@@ -28,6 +28,7 @@ from .io import ModelFile, model_bytes, read_model
 from .loading import from_model_file
 from .registration import (
     Reference,
+    align,
     map_frames,
     move_matrices,
     register,
@@ -396,13 +397,7 @@ def with_reference(
     info: dict[str, Any] = {"delay": ref.delay, "n_samples": len(x)}
     if aligned_to is not None:
         xt, yt, _ = _check_data(model_, aligned_to[0], aligned_to[1], None)
-        training = Reference.from_recording(xt, yt, max_delay)
-        offset = register(training, x, y, max_delay=max_delay, fit_gain=False)
-        ref = Reference(
-            map_frames(ref.rest, offset.along, offset.around),
-            map_frames(ref.patterns, offset.along, offset.around),
-            ref.delay,
-        )
+        ref, offset = align(ref, Reference.from_recording(xt, yt, max_delay))
         info["aligned"] = {"along": offset.along, "around": offset.around}
     metadata["reference"] = json.dumps(info)
     m = model_.file

@@ -25,8 +25,10 @@ from .validation import finite_array
 __all__ = [
     "Reference",
     "Registration",
+    "align",
     "map_frames",
     "register",
+    "register_patterns",
     "search_moves",
     "shift_matrix",
 ]
@@ -364,6 +366,22 @@ def register(
             f"{type(reference).__name__}"
         )
     new = Reference.from_recording(frames, targets, max_delay)
+    return register_patterns(
+        reference, new, max_along, max_around, step, fine_step, fit_gain
+    )
+
+
+def register_patterns(
+    reference: Reference,
+    new: Reference,
+    max_along: float = 2.0,
+    max_around: float = 4.0,
+    step: float = 0.25,
+    fine_step: float = 0.05,
+    fit_gain: bool = True,
+) -> Registration:
+    """:func:`register` for patterns already fitted (``new``, of the recording
+    after the move)."""
     if new.patterns.shape != reference.patterns.shape:
         raise ValueError(
             f"the recording has {new.patterns.shape[0]} output(s) of frames "
@@ -388,3 +406,21 @@ def register(
     level = reference.rest - gain * map_frames(new.rest, along, around)
     unmoved = float(np.sum((ref - new.patterns) ** 2)) / norm
     return Registration(along, around, gain, level, err, unmoved)
+
+
+def align(short: Reference, training: Reference) -> tuple[Reference, Registration]:
+    """A short reference mapped back by its own offset from the training
+    recording's patterns (the move only, no gain): where the model's weights are.
+
+    Returns
+    -------
+    Reference, Registration
+        The aligned reference, and the offset that was taken out.
+    """
+    offset = register_patterns(training, short, fit_gain=False)
+    moved = Reference(
+        map_frames(short.rest, offset.along, offset.around),
+        map_frames(short.patterns, offset.along, offset.around),
+        short.delay,
+    )
+    return moved, offset

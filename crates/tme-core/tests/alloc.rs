@@ -222,7 +222,7 @@ fn control_steps_do_not_allocate() {
 /// frames, flag only and with the fallbacks): no allocation either.
 #[test]
 fn the_novelty_guard_does_not_allocate() {
-    use tme_testkit::f64_tensor;
+    use tme_testkit::{control_config, f64_tensor};
     let spec = tactile_spec();
     let mut file = model_file(&spec);
     let mut rng = Rng::new(9);
@@ -238,18 +238,11 @@ fn the_novelty_guard_does_not_allocate() {
         })
         .collect();
     for fallback in [false, true] {
-        let config = ControlConfig::from_json(&format!(
-            r#"{{"rate_hz": 1000,
-                "arm": {{"forward": {{"output": 0, "threshold": 0.2, "gain": 0.5}},
-                        "backward": {{"output": 1, "threshold": 0.2, "gain": 0.5}},
-                        "max_velocity": 0.25}},
-                "hand": {{"close": {{"output": 2, "threshold": 0.2, "gain": 10}},
-                         "open": {{"output": 3, "threshold": 0.2, "gain": 10}},
-                         "max_rate": 20}},
-                "novelty": {{"fallback": {fallback}}},
-                "adaptation": {{"fallback": {fallback}, "warn_rate": 0.01}}}}"#
-        ))
-        .unwrap();
+        let extra = serde_json::json!({
+            "novelty": {"fallback": fallback},
+            "adaptation": {"fallback": fallback, "warn_rate": 0.01}
+        });
+        let config = ControlConfig::from_json(&control_config(1000.0, extra)).unwrap();
         let mut controller = Controller::new(model.clone(), config).unwrap();
         let before = allocations();
         for i in 0..5_000 {

@@ -19,9 +19,16 @@ from ...datasets.tmg import (
 )
 from ...datasets.tmg.protocol import Protocol
 from ...novelty import with_novelty
-from ...recalibration import recalibrate, with_reference
+from ...recalibration import recalibrate
+from ...registration import Reference, align
 
-__all__ = ["ADAPT", "SHORT_PROTOCOL", "adaptation_config", "adapted_model"]
+__all__ = [
+    "ADAPT",
+    "SHORT_PROTOCOL",
+    "adaptation_config",
+    "adapted_model",
+    "aligned_reference",
+]
 
 #: What ``--adapt`` offers.
 ADAPT = ("none", "calibrate", "online")
@@ -51,12 +58,26 @@ def short_recording(
     return preprocess(rec, cutoff_hz=cutoff_hz, center=False) / scale, rec.stimulus
 
 
+def aligned_reference(
+    reference: tuple[NDArray, NDArray],
+    training: tuple[NDArray, NDArray],
+    rate_hz: float,
+) -> Reference:
+    """The short protocol of the training session, ``reference`` (frames, cue),
+    aligned to the training recording, ``training`` (frames, cue): once per
+    participant, for every method (docs/adaptation.md)."""
+    delay = round(MAX_DELAY_S * rate_hz)
+    short = Reference.from_recording(reference[0], reference[1], delay)
+    aligned, _ = align(short, Reference.from_recording(*training, delay))
+    return aligned
+
+
 def adapted_model(
     method: str,
     model: bytes,
     adapt: str,
-    training: tuple[NDArray, NDArray, NDArray],
-    reference: tuple[NDArray, NDArray] | None,
+    train_inputs: NDArray,
+    reference: Reference | None,
     calibration: tuple[NDArray, NDArray] | None,
     rate_hz: float,
 ) -> bytes:
@@ -68,12 +89,12 @@ def adapted_model(
     model : bytes
         The trained model file.
     adapt : {"none", "calibrate", "online"}
-    training : (frames, cue, training inputs)
-        Every frame of the training recording as model inputs (rows x columns),
-        its cue, and the inputs the model was fitted on (its own shape).
-    reference, calibration : (frames, cue), optional
-        The short protocol in the training session and after the move
-        (``"calibrate"``).
+    train_inputs : ndarray
+        The inputs the model was fitted on (its own shape).
+    reference : Reference, optional
+        The aligned short reference (:func:`aligned_reference`; ``"calibrate"``).
+    calibration : (frames, cue), optional
+        The short protocol after the move (``"calibrate"``).
     rate_hz : float
         The recordings' rate.
 
@@ -90,21 +111,19 @@ def adapted_model(
     if adapt == "none":
         return model
     if adapt == "online":
-        return with_novelty(model, training[2])
+        return with_novelty(model, train_inputs)
     if reference is None or calibration is None:
         raise ValueError(
             "adapt='calibrate' needs the reference and calibration recordings"
         )
     frame = (N_ALONG, N_AROUND) if method == "RR" else None
     delay = round(MAX_DELAY_S * rate_hz)
-    kept = with_reference(
-        model, reference[0], reference[1], frame, delay, (training[0], training[1])
-    )
     adapted, _ = recalibrate(
-        kept,
+        model,
         calibration[0],
         calibration[1],
         frame_shape=frame,
+        reference=reference,
         max_delay=delay,
         fit_gain=True,
     )

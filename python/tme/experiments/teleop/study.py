@@ -31,7 +31,13 @@ from ..common import (
     recorded_warnings,
     rmse,
 )
-from .adapting import ADAPT, adaptation_config, adapted_model, short_recording
+from .adapting import (
+    ADAPT,
+    adaptation_config,
+    adapted_model,
+    aligned_reference,
+    short_recording,
+)
 from .participant import ParticipantSettings, ScriptedParticipant
 from .trial import (
     OracleController,
@@ -382,7 +388,10 @@ def _run_participant(
             seq = np.random.SeedSequence(s.seed, spawn_key=(pid, key))
             return np.random.default_rng(seq)
 
-        reference = short_recording(anatomy, s.rate_hz, stream(3), s.cutoff_hz, scale)
+        short = short_recording(anatomy, s.rate_hz, stream(3), s.cutoff_hz, scale)
+        assert models.frames is not None and models.stimulus is not None
+        recorded = (models.frames, models.stimulus)
+        reference = aligned_reference(short, recorded, s.rate_hz)
         calibration = short_recording(
             shifted, s.rate_hz, stream(4), s.cutoff_hz, scale, in_place=True
         )
@@ -394,13 +403,12 @@ def _run_participant(
         carried: tuple[float, float] | None = None
         model = None
         if method != "oracle":
-            assert models is not None and models.frames is not None
-            recorded = (models.frames, models.stimulus, models.train_inputs[method])
+            assert models is not None
             model = adapted_model(
                 method,
                 models.model_bytes[method],
                 s.adapt,
-                recorded,  # type: ignore[arg-type]
+                models.train_inputs[method],
                 reference,
                 calibration,
                 s.rate_hz,

@@ -119,12 +119,12 @@ def _participant(p: int, s: TmgSettings, methods: tuple[str, ...]) -> list[dict]
     x_cal = (preprocess(cal, center=False) - mean) / scale
     x_ref = (preprocess(ref, center=False) - mean) / scale
     delay = round(MAX_DELAY_S * s.rate_hz)
+    x_train = (x1 - mean) / scale  # every sample of the training recording
     rows = []
     for method in methods:
         fitted = fit_estimator(method, data, s)
         est = fitted.estimator
         frame = _FRAME if method == "RR" else None
-        x_train = (x1 - mean) / scale  # every sample of the training recording
         kept = with_reference(est, x_train, first.stimulus, frame, delay)
         adapted_bytes, found = recalibrate(
             kept, x_cal, cal.stimulus, frame_shape=frame, max_delay=delay
