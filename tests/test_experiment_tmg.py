@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from tme.datasets.tmg import TMGParameters, simulate_participant
+from tme.datasets.tmg import (
+    CALIBRATED,
+    MECHANISM_GROUPS,
+    SIMULATORS,
+    TMGParameters,
+    simulate_participant,
+)
 from tme.experiments import tmg
 
 METHODS = ("RR", "GP", "TRR", "TME")
@@ -137,7 +144,7 @@ def test_figure_written(result: tmg.TmgResult, tmp_path: Path) -> None:
 def test_parameters_option_parses_and_validates(capsys) -> None:
     p = tmg.parameters_from_json('{"noise_counts": 32, "session_shift": 1}')
     assert (p.noise_counts, p.session_shift) == (32.0, 1.0)
-    assert p.crosstalk == TMGParameters().crosstalk  # others keep defaults
+    assert p.supination_taxels == CALIBRATED.supination_taxels  # the rest kept
     for text, message in [
         ('{"noise": 3}', "unknown simulator parameters \\['noise'\\]"),
         ("[1, 2]", "expected a JSON object"),
@@ -172,11 +179,46 @@ def test_run_uses_the_given_simulator_parameters() -> None:
         )
         return tmg.run_tmg(settings)
 
-    default, noisy = rr(None), rr(TMGParameters(noise_counts=200.0))
-    assert default.settings.parameters == TMGParameters()
-    assert "changed from the defaults" not in tmg.describe(default)
-    assert '{"noise_counts": 200.0}' in tmg.describe(noisy)
+    default = rr(None)
+    noisy = rr(replace(CALIBRATED, noise_counts=200.0))
+    assert default.settings.parameters == CALIBRATED  # the studies' default
+    assert "Simulator: the calibrated parameter set." in tmg.describe(default)
+    assert 'calibrated parameter set, changed: {"noise_counts": 200.0}' in (
+        tmg.describe(noisy)
+    )
     assert noisy.rmse("RR")[0] > default.rmse("RR")[0]
+    original = tmg.describe(rr(TMGParameters()))
+    assert "Simulator: the original parameter set." in original
+
+
+def test_calibrated_set_is_the_third_search_best() -> None:
+    # Written out in the package; made by the search file's knobs.
+    from tme.experiments.tmg.calibration import build_parameters
+
+    root = Path(__file__).resolve().parents[1]
+    search = json.loads((root / "docs/calibration/search-3.json").read_text())
+    assert build_parameters(search["best"]) == CALIBRATED
+    assert all(CALIBRATED.uses(group) for group in MECHANISM_GROUPS)
+    assert not any(TMGParameters().uses(group) for group in MECHANISM_GROUPS)
+    assert tmg.TmgSettings().parameters == CALIBRATED
+    assert tmg.TmgSettings(parameters=None).parameters == CALIBRATED
+
+
+def test_simulator_option_names_the_sets(capsys) -> None:
+    from tme.cli import experiments as cli_experiments
+
+    assert cli_experiments._SIMULATORS == tuple(SIMULATORS)
+    p = tmg.simulator_parameters("original", {"noise_counts": 32.0})
+    assert p == replace(TMGParameters(), noise_counts=32.0)
+    with pytest.raises(ValueError, match="simulator must be one of"):
+        tmg.simulator_parameters("closest")
+    # a change that the chosen set refuses: one line, exit 2, before any work
+    from tme.cli import main
+
+    argv = ["reproduce", "tmg", "--parameters", '{"dead_taxels": 0.999}']
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "dead_taxels + stuck_taxels" in err
 
 
 def test_activation_rmse_is_the_lag_of_participant_and_filter(

@@ -119,7 +119,7 @@ def _run_tmg(args: argparse.Namespace) -> None:
             tmg.QUICK,
             seed=args.seed,
             n_participants=args.participants,
-            parameters=args.parameters,
+            parameters=_simulator(args),
             split=args.split,
         )
     )
@@ -135,7 +135,7 @@ def _run_teleop(args: argparse.Namespace) -> None:
             teleop.QUICK,
             seed=args.seed,
             n_participants=args.participants,
-            parameters=args.parameters,
+            parameters=_simulator(args),
             shift_taxels=args.shift,
             adapt=args.adapt,
         )
@@ -152,23 +152,44 @@ def _run_hdemg(args: argparse.Namespace) -> None:
     hdemg.reproduce(settings, args.out)
 
 
-def _simulator_parameters(text: str) -> Any:
+def _parameter_changes(text: str) -> Any:
     """``--parameters``: a JSON object of TMGParameters fields."""
-    from ..experiments.tmg import parameters_from_json
+    from ..experiments.tmg import parameter_changes
 
     try:
-        return parameters_from_json(text)
+        return parameter_changes(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _simulator(args: argparse.Namespace) -> Any:
+    """The parameter set of ``--simulator`` with ``--parameters`` applied."""
+    from ..experiments.tmg import simulator_parameters
+
+    try:
+        return simulator_parameters(args.simulator, args.parameters)
+    except ValueError as exc:  # e.g. a change the set's other values refuse
+        raise CliError(f"--parameters: {exc}") from None
+
+
 _PARAMETERS = _option(
     "--parameters",
-    type=_simulator_parameters,
+    type=_parameter_changes,
     metavar="JSON",
-    help="simulator parameters to change, as a JSON object, e.g. "
-    "'{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters; "
+    help="simulator parameters to change in the set of --simulator, as a JSON "
+    "object, e.g. '{\"noise_counts\": 32}' (see tme.datasets.tmg.TMGParameters; "
     "default: none changed)",
+)
+#: The names of ``tme.datasets.tmg.SIMULATORS`` (a test checks they agree), here
+#: so that ``tme --help`` does not import the simulator.
+_SIMULATORS = ("calibrated", "original")
+_SIMULATOR = _option(
+    "--simulator",
+    choices=_SIMULATORS,
+    default="calibrated",
+    help="the simulator's parameter set: calibrated (every mechanism on, tuned "
+    "blind on RR and GP; docs/reproduction.md) or original (no mechanism) "
+    "(default: calibrated)",
 )
 
 #: Every experiment subcommand, in the order of ``tme --help``.
@@ -239,6 +260,7 @@ EXPERIMENTS = (
             _JOBS,
             _SCHEDULER,
             _out("tmg.csv and the figure"),
+            _SIMULATOR,
             _PARAMETERS,
             _option(
                 "--split",
@@ -295,6 +317,7 @@ EXPERIMENTS = (
             _JOBS,
             _SCHEDULER,
             _out("teleop_trials.csv and the figure"),
+            _SIMULATOR,
             _PARAMETERS,
             _option(
                 "--shift",

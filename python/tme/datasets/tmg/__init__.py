@@ -8,7 +8,13 @@ from .anatomy import Anatomy
 from .bracelet import ADC_MAX, N_ALONG, N_AROUND, N_TAXELS, torus_bumps
 from .effort import effort_activation
 from .movements import MOVEMENTS, NOMINAL_CENTRES, TELEOP_MOVEMENTS
-from .parameters import MECHANISM_GROUPS, TMGParameters
+from .parameters import (
+    CALIBRATED,
+    MECHANISM_GROUPS,
+    SIMULATORS,
+    TMGParameters,
+    nearest_simulator,
+)
 from .preprocessing import lowpass, preprocess, train_test_split
 from .protocol import (
     ACTIVATION_S,
@@ -42,6 +48,7 @@ from .streams import mechanism_seed
 __all__ = [
     "ACTIVATION_S",
     "ADC_MAX",
+    "CALIBRATED",
     "CALIBRATION_PROTOCOL",
     "CYCLE_S",
     "MECHANISM_GROUPS",
@@ -54,6 +61,7 @@ __all__ = [
     "OFFLINE_PROTOCOL",
     "PHASES",
     "RELAXATION_S",
+    "SIMULATORS",
     "TELEOP_MOVEMENTS",
     "TELEOP_PROTOCOL",
     "TRANSITION_S",
@@ -67,6 +75,7 @@ __all__ = [
     "effort_activation",
     "lowpass",
     "mechanism_seed",
+    "nearest_simulator",
     "participant_activation",
     "participant_rng",
     "preprocess",

@@ -7,7 +7,14 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-__all__ = ["MECHANISM_GROUPS", "SPREAD_FIELDS", "TMGParameters"]
+__all__ = [
+    "CALIBRATED",
+    "MECHANISM_GROUPS",
+    "SIMULATORS",
+    "SPREAD_FIELDS",
+    "TMGParameters",
+    "nearest_simulator",
+]
 
 #: The switchable mechanisms (all off by default), by group: ``without(group)``
 #: switches a whole group off, for ablations. Modules: ``effort`` (effort),
@@ -307,3 +314,66 @@ SPREAD_FIELDS: tuple[str, ...] = (
     *(n for group in MECHANISM_GROUPS.values() for n in group if n not in _SHAPES),
     "session_shift",
 )
+
+#: The calibrated set: the best of the third blind calibration search (tuned on
+#: ridge regression and a Gaussian process only; docs/reproduction.md,
+#: "Calibration, third search", and docs/calibration/search-3.json). Every
+#: mechanism group is on; it is the default of the studies (``tme reproduce tmg``,
+#: ``tme teleop``), while ``TMGParameters()`` stays the original simulator with no
+#: mechanism. Written out field by field so that the package does not read its
+#: docs; a test checks it against the search file.
+CALIBRATED = TMGParameters(
+    amplitude_counts=600.0,
+    session_shift=1.0,
+    noise_counts=8.0,
+    effort_gain_sd=0.075,
+    timing_jitter_s=0.075,
+    ramp_shape_sd=0.075,
+    pattern_shift_taxels=8.0,
+    pattern_widen=2.4,
+    recruitment_components=2.0,
+    negative_loading=1.0,
+    supination_taxels=4.0,
+    drift_counts_per_min=5.0,
+    creep_fraction=0.05,
+    creep_tau_s=5.0,
+    hysteresis=0.05,
+    fatigue_per_min=0.0125,
+    power_law_exponent=0.7,
+    taxel_gain_sd=0.05,
+    dead_taxels=0.005,
+    stuck_taxels=0.0025,
+    pink_noise_counts=5.0,
+    spike_rate_hz=0.0125,
+    spike_counts=50.0,
+    participant_spread=1.0,
+)
+#: The parameter sets the studies' ``--simulator`` names.
+SIMULATORS: dict[str, TMGParameters] = {
+    "calibrated": CALIBRATED,
+    "original": TMGParameters(),
+}
+
+
+def nearest_simulator(parameters: TMGParameters) -> tuple[str, dict[str, float]]:
+    """The name of the set of :data:`SIMULATORS` that ``parameters`` differ from in
+    the fewest fields (the calibrated one on a tie), and those fields' values:
+    how a run's simulator is reported.
+
+    Examples
+    --------
+    >>> nearest_simulator(TMGParameters(noise_counts=32.0))
+    ('original', {'noise_counts': 32.0})
+    >>> nearest_simulator(CALIBRATED)
+    ('calibrated', {})
+    """
+    changes = {
+        name: {
+            f.name: getattr(parameters, f.name)
+            for f in fields(TMGParameters)
+            if getattr(parameters, f.name) != getattr(base, f.name)
+        }
+        for name, base in SIMULATORS.items()
+    }
+    name = min(changes, key=lambda n: len(changes[n]))
+    return name, changes[name]

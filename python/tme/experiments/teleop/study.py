@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from ... import TensorMixtureOfExperts, TensorRidge
 from ...datasets.tmg import (
+    CALIBRATED,
     TELEOP_MOVEMENTS,
     TELEOP_PROTOCOL,
     Anatomy,
@@ -96,8 +97,9 @@ class TeleopSettings:
         Training samples used at most, evenly in time (None: all, 6000 at 50 Hz).
     cutoff_hz : float, default=1.0
         Low-pass of the frames, in training and in the controller.
-    parameters : TMGParameters, default=TMGParameters()
-        Simulator parameters.
+    parameters : TMGParameters, default=tme.datasets.tmg.CALIBRATED
+        Simulator parameters: by default the calibrated set; ``TMGParameters()``
+        is the original simulator.
     participant : ParticipantSettings, optional
         How the participants act; default
         :meth:`ParticipantSettings.from_parameters` of ``parameters``.
@@ -136,7 +138,7 @@ class TeleopSettings:
     cv_folds: int = 3
     max_train: int | None = None
     cutoff_hz: float = 1.0
-    parameters: TMGParameters = field(default_factory=TMGParameters)
+    parameters: TMGParameters = field(default_factory=lambda: CALIBRATED)
     participant: ParticipantSettings | None = None
     world: WorldConfig = field(default_factory=WorldConfig)
     plot_task: int = 7
@@ -168,7 +170,7 @@ class TeleopSettings:
         if self.adapt not in ADAPT:
             raise ValueError(f"adapt must be one of {ADAPT}; found {self.adapt!r}")
         if self.parameters is None:  # accepted for "the defaults"
-            put("parameters", TMGParameters())
+            put("parameters", CALIBRATED)
         if self.participant is None:
             put("participant", ParticipantSettings.from_parameters(self.parameters))
 

@@ -23,6 +23,7 @@ from ...control import Controller
 from ...datasets.tmg import (
     N_ALONG,
     N_AROUND,
+    SIMULATORS,
     preprocess,
     simulate_calibration,
     simulate_redonned,
@@ -271,20 +272,28 @@ def main(argv: list[str] | None = None) -> int:
         "--knobs",
         metavar="SEARCH_JSON",
         help="a calibration search file whose 'best' knobs make the simulator "
-        "(default: the simulator's defaults)",
+        "(default: the set of --simulator)",
+    )
+    parser.add_argument(
+        "--simulator",
+        choices=tuple(SIMULATORS),
+        default="calibrated",
+        help="the simulator's parameter set (default: calibrated)",
     )
     parser.add_argument("--participants", type=int, default=9)
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the rows")
     args = parser.parse_args(argv)
-    s = TmgSettings(n_participants=args.participants)
+    s = TmgSettings(
+        n_participants=args.participants, parameters=SIMULATORS[args.simulator]
+    )
     if args.knobs:
         knobs = json.loads(Path(args.knobs).read_text())["best"]
         s = replace(s, parameters=build_parameters(knobs))
     rows = run_adaptation(s, n_jobs=args.jobs)
     print(adaptation_table(rows))
     if args.out:
-        payload = {"knobs": args.knobs, "rows": rows}
+        payload = {"knobs": args.knobs, "simulator": args.simulator, "rows": rows}
         text = json.dumps(payload, indent=1)
         print("wrote", write_atomic(Path(args.out), text.encode()))
     return 0

@@ -6,14 +6,13 @@ from __future__ import annotations
 import csv
 import json
 from collections.abc import Sequence
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ...datasets.tmg import MOVEMENTS, N_REPETITIONS, TMGParameters
+from ...datasets.tmg import MOVEMENTS, N_REPETITIONS, nearest_simulator
 from ..common import (
     markdown_table,
     progress_lines,
@@ -139,15 +138,9 @@ def describe(result: TmgResult) -> str:
         else ""
     )
     unit = "repetition" if s.cv_folds <= N_REPETITIONS else "stimulus cycle"
-    changed = {
-        f.name: getattr(s.parameters, f.name)
-        for f in fields(TMGParameters)
-        if getattr(s.parameters, f.name) != f.default
-    }
-    params = (
-        f" Simulator parameters changed from the defaults: {json.dumps(changed)}."
-        if changed
-        else ""
+    name, changed = nearest_simulator(s.parameters)
+    params = f" Simulator: the {name} parameter set" + (
+        f", changed: {json.dumps(changed)}." if changed else "."
     )
     return "\n".join(
         [

@@ -4,14 +4,22 @@ the methods it compares."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from ...datasets.tmg import TMGParameters
+from ...datasets.tmg import CALIBRATED, SIMULATORS, TMGParameters
 from ...validation import check_int
 from ..common import check_methods
 
-__all__ = ["METHODS", "QUICK", "SPLITS", "TmgSettings", "parameters_from_json"]
+__all__ = [
+    "METHODS",
+    "QUICK",
+    "SPLITS",
+    "TmgSettings",
+    "parameter_changes",
+    "parameters_from_json",
+    "simulator_parameters",
+]
 
 #: Methods of the comparison, in table order.
 METHODS = ("RR", "ME", "GP", "TRR", "TME")
@@ -50,9 +58,9 @@ class TmgSettings:
         Test samples of the one-sample timing loop of RR, ME and GP.
     seed : int or None, default=0
         Seed of the simulation and of the estimators.
-    parameters : TMGParameters, default=TMGParameters()
-        Simulator parameters, e.g. to see how the comparison changes on harder
-        data.
+    parameters : TMGParameters, default=tme.datasets.tmg.CALIBRATED
+        Simulator parameters: by default the calibrated set, every mechanism on;
+        ``TMGParameters()`` is the original simulator, with none.
     split : {"paper", "repetition", "redonned"}, default="paper"
         Where the training and the test samples come from; training samples are
         always rest and full activation, test samples always transitions.
@@ -91,7 +99,7 @@ class TmgSettings:
     max_train_gp: int = 600
     n_timing: int = 200
     seed: int | None = 0
-    parameters: TMGParameters = field(default_factory=TMGParameters)
+    parameters: TMGParameters = field(default_factory=lambda: CALIBRATED)
     split: str = "paper"
 
     def __post_init__(self) -> None:
@@ -117,7 +125,7 @@ class TmgSettings:
                 raise ValueError(f"the candidate grid of {method} is empty")
             put(name, grid)
         if self.parameters is None:  # accepted for "the defaults"
-            put("parameters", TMGParameters())
+            put("parameters", CALIBRATED)
 
 
 #: The settings of ``--quick`` (the rest as in :class:`TmgSettings`).
@@ -132,21 +140,19 @@ QUICK: dict[str, Any] = {
 }
 
 
-def parameters_from_json(text: str) -> TMGParameters:
-    """Simulator parameters from a JSON object of :class:`TMGParameters` fields.
-
-    The fields not named keep their defaults (``tme reproduce tmg --parameters``).
+def parameter_changes(text: str) -> dict[str, float]:
+    """The simulator parameters a JSON object names, checked: known
+    :class:`TMGParameters` fields with numeric values (``--parameters``).
 
     Raises
     ------
     ValueError
-        For text that is not a JSON object of known fields with numeric values, or
-        values that :class:`TMGParameters` refuses.
+        For text that is not a JSON object of known fields with numeric values.
 
     Examples
     --------
-    >>> parameters_from_json('{"noise_counts": 32}').noise_counts
-    32.0
+    >>> parameter_changes('{"noise_counts": 32}')
+    {'noise_counts': 32.0}
     """
     try:
         values = json.loads(text)
@@ -164,4 +170,51 @@ def parameters_from_json(text: str) -> TMGParameters:
         isinstance(v, (int, float)) and not isinstance(v, bool) for v in values.values()
     ):
         raise ValueError(f"every value must be a number; found {text}")
-    return TMGParameters(**{k: float(v) for k, v in values.items()})
+    return {k: float(v) for k, v in values.items()}
+
+
+def simulator_parameters(
+    simulator: str = "calibrated", changes: dict[str, float] | None = None
+) -> TMGParameters:
+    """The parameter set named ``simulator`` (a key of
+    :data:`tme.datasets.tmg.SIMULATORS`) with ``changes`` applied
+    (``--simulator`` and ``--parameters``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or changes that :class:`TMGParameters` refuses.
+
+    Examples
+    --------
+    >>> simulator_parameters("original", {"noise_counts": 32.0}).supination_taxels
+    0.0
+    >>> simulator_parameters().supination_taxels
+    4.0
+    """
+    if simulator not in SIMULATORS:
+        raise ValueError(
+            f"simulator must be one of {tuple(SIMULATORS)}; found {simulator!r}"
+        )
+    return replace(SIMULATORS[simulator], **(changes or {}))
+
+
+def parameters_from_json(text: str, simulator: str = "calibrated") -> TMGParameters:
+    """Simulator parameters from a JSON object of :class:`TMGParameters` fields.
+
+    The fields not named keep their values in the set named ``simulator``.
+
+    Raises
+    ------
+    ValueError
+        For text that is not a JSON object of known fields with numeric values, or
+        values that :class:`TMGParameters` refuses.
+
+    Examples
+    --------
+    >>> parameters_from_json('{"noise_counts": 32}').noise_counts
+    32.0
+    >>> parameters_from_json('{}', "original").pattern_shift_taxels
+    0.0
+    """
+    return simulator_parameters(simulator, parameter_changes(text))
