@@ -248,7 +248,7 @@ EXPERIMENTS = (
     Experiment(
         ("reproduce", "tmg"),
         "the tactile-myography comparison of the TME paper on simulated "
-        "participants (with --quick, about 2 minutes on a 2-core machine)",
+        "participants (with --quick, about half a minute on a 2-core machine)",
         (
             _quick("2 participants, 10 Hz, fewer CV candidates, GP on 300 samples"),
             _option(
@@ -305,7 +305,7 @@ EXPERIMENTS = (
     Experiment(
         ("teleop",),
         "simulated teleoperation study: TME and RR in the paper's 8 tasks (with "
-        "--quick, about 10 s on a 2-core machine)",
+        "--quick, about 20 s on a 2-core machine)",
         (
             _option(
                 "--participants",
@@ -344,7 +344,7 @@ EXPERIMENTS = (
 #: The help of each group of experiments.
 _GROUPS = {
     "reproduce": "rerun an experiment of the paper: shapes or tmg (with --quick, "
-    "about half a minute and 2 minutes on a 2-core machine), or the regressors on "
+    "about half a minute each on a 2-core machine), or the regressors on "
     "recorded HD-EMG (hdemg)"
 }
 
