@@ -212,13 +212,45 @@ def test_simulator_option_names_the_sets(capsys) -> None:
     assert p == replace(TMGParameters(), noise_counts=32.0)
     with pytest.raises(ValueError, match="simulator must be one of"):
         tmg.simulator_parameters("closest")
-    # a change that the chosen set refuses: one line, exit 2, before any work
+    for changes in ({"noise": 1.0}, {"lag_s": "1"}):  # said, not a TypeError
+        with pytest.raises(ValueError, match=r"unknown simulator|must be a number"):
+            tmg.simulator_parameters("original", changes)  # type: ignore[arg-type]
+    # a change that the chosen set refuses (valid in the original set): one line,
+    # exit 2, before any work, and before a cluster is reached
     from tme.cli import main
 
-    argv = ["reproduce", "tmg", "--parameters", '{"dead_taxels": 0.999}']
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "dead_taxels + stuck_taxels" in err
+    for command in (["reproduce", "tmg"], ["teleop"]):
+        argv = [*command, "--scheduler", "tcp://127.0.0.1:9"]
+        argv += ["--parameters", '{"dead_taxels": 0.999}']
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1
+        assert err.startswith(
+            f"tme {' '.join(command)}: error: argument --parameters: in the "
+            "calibrated set, dead_taxels + stuck_taxels must be <= 1"
+        )
+    tmg.simulator_parameters("original", {"dead_taxels": 0.999})
+
+
+def test_activation_floor_is_the_recording_s_own_activation() -> None:
+    # With the effort mechanisms the activation is not the cue's lagged response:
+    # the floor is scored on the activation the frames were made from.
+    rec = simulate_participant(0, rate_hz=10.0, random_state=0, parameters=CALIBRATED)
+    assert rec.activation is not None and CALIBRATED.uses("effort")
+    test = rec.phase == "transition"
+    own = tmg.activation_rmse(rec)
+    from tme.datasets.tmg import lowpass
+
+    expected = math.sqrt(
+        np.mean((lowpass(rec.activation, 10.0)[test] - rec.stimulus[test]) ** 2)
+    )
+    assert own == pytest.approx(expected, rel=1e-12)
+    lagged = tmg.activation_rmse(replace(rec, activation=None), CALIBRATED)
+    assert abs(own - lagged) > 1e-3  # the gains and onsets per cycle count
+    plain = simulate_participant(0, rate_hz=10.0, random_state=0)
+    assert tmg.activation_rmse(plain) == pytest.approx(
+        tmg.activation_rmse(replace(plain, activation=None)), rel=1e-12
+    )
 
 
 def test_activation_rmse_is_the_lag_of_participant_and_filter(
@@ -235,3 +267,22 @@ def test_activation_rmse_is_the_lag_of_participant_and_filter(
     assert "Reference: the participants' own activation" in tmg.describe(result)
     # The decoders cannot beat the activation by much: they see only its frames.
     assert result.rmse("TME").mean() > 0.9 * np.mean(result.activation_rmse)
+
+
+def test_a_spread_that_overflows_is_said_in_one_line() -> None:
+    import warnings
+
+    wide = replace(CALIBRATED, participant_spread=1e6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning before the error
+        with pytest.raises(ValueError, match="drew a participant factor of"):
+            wide.for_participant(np.random.default_rng(0))
+
+
+def test_adaptation_takes_knobs_or_a_simulator_not_both(capsys) -> None:
+    from tme.experiments.tmg import adaptation
+
+    with pytest.raises(SystemExit) as exc:
+        adaptation.main(["--knobs", "x.json", "--simulator", "original"])
+    assert exc.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err

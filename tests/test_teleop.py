@@ -712,6 +712,9 @@ def test_study_runs_time_dependent_mechanisms() -> None:
     drifting = run(TMGParameters(drift_counts_per_min=200.0, pink_noise_counts=20.0))
     assert plain.trials[0].steps > 0 and drifting.trials[0].steps > 0
     assert plain.trials[0].decoding_rmse != drifting.trials[0].decoding_rmse
+    # the report names the simulator's set, and what was changed in it
+    assert "Simulator: the original parameter set." in teleop.describe(plain)
+    assert '"drift_counts_per_min": 200.0' in teleop.describe(drifting)
 
 
 def test_study_draws_each_participant_with_the_spread(monkeypatch) -> None:

@@ -25,7 +25,8 @@ d. ``n_experts="auto"`` (``max_experts=8``, ranks 1, no labels, held out as in
 BLAS is pinned to one thread (set before NumPy is imported). Usage::
 
     python benches/python/bench_selection.py [--part a|b|c|d] [--seeds 0 1 2] \
-        [--participants 0 1 ... 8] [--held-out cycle|repetition|random]
+        [--participants 0 1 ... 8] [--held-out cycle|repetition|random] \
+        [--simulator calibrated|original]
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ import warnings  # noqa: E402
 
 import tme  # noqa: E402
 from tme.datasets import make_cp_mixture, make_tme_data  # noqa: E402
+from tme.datasets.tmg import SIMULATORS  # noqa: E402
 from tme.experiments.common import rmse  # noqa: E402
 from tme.experiments.shapes import true_weights  # noqa: E402
 from tme.experiments.tmg import TmgSettings  # noqa: E402
@@ -123,7 +125,7 @@ def _held_out_groups(d, held_out: str):
     return None
 
 
-def part_c(participants: list[int], held_out: str) -> None:
+def part_c(participants: list[int], held_out: str, settings: TmgSettings) -> None:
     print("c. ranks 'auto' (max_rank 3) on the tactile participants, labels start,")
     print(f"   held out by {held_out}, against the fixed (gate, expert) rank pairs")
     print(
@@ -133,7 +135,7 @@ def part_c(participants: list[int], held_out: str) -> None:
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     worst = 0.0
     for p in participants:
-        _, d, y_test, _ = participant_data(p, TmgSettings())
+        _, d, y_test, _ = participant_data(p, settings)
         fixed = {}
         for g, e in _PAIRS:
             model = tme.TensorMixtureOfExperts(6, g, e, random_state=0)
@@ -160,14 +162,14 @@ def part_c(participants: list[int], held_out: str) -> None:
     print(f"worst ratio: {worst:.3f} (target: at most 1.05)")
 
 
-def part_d(participants: list[int], held_out: str) -> None:
+def part_d(participants: list[int], held_out: str, settings: TmgSettings) -> None:
     print("d. n_experts='auto' (max_experts 8, ranks 1, no labels) on the tactile")
     print(f"   participants, held out by {held_out}")
     print("| participant | chosen K | held-out per K | seconds |")
     print("| --- | --- | --- | --- |")
     hits = 0
     for p in participants:
-        _, d, _, _ = participant_data(p, TmgSettings())
+        _, d, _, _ = participant_data(p, settings)
         model = tme.TensorMixtureOfExperts("auto", 1, 1, max_experts=8, random_state=0)
         seconds = _quiet_fit(
             model, d.X_train, d.Y_train, groups=_held_out_groups(d, held_out)
@@ -190,16 +192,18 @@ def main() -> None:
     parser.add_argument(
         "--held-out", choices=("repetition", "cycle", "random"), default="cycle"
     )
+    parser.add_argument("--simulator", choices=tuple(SIMULATORS), default="calibrated")
     args = parser.parse_args()
+    settings = TmgSettings(parameters=SIMULATORS[args.simulator])
     print(f"machine: {platform.processor() or platform.machine()}, one BLAS thread")
     if args.part in (None, "a"):
         part_a(args.seeds)
     if args.part in (None, "b"):
         part_b(args.seeds)
     if args.part in (None, "c"):
-        part_c(args.participants, args.held_out)
+        part_c(args.participants, args.held_out, settings)
     if args.part in (None, "d"):
-        part_d(args.participants, args.held_out)
+        part_d(args.participants, args.held_out, settings)
 
 
 if __name__ == "__main__":

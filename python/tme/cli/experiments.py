@@ -16,6 +16,7 @@ from .parsing import (
     QUIET_HELP,
     SEED_HELP,
     CliError,
+    UsageError,
     add_subcommand,
     int_at_least,
     random_seed,
@@ -119,7 +120,7 @@ def _run_tmg(args: argparse.Namespace) -> None:
             tmg.QUICK,
             seed=args.seed,
             n_participants=args.participants,
-            parameters=_simulator(args),
+            parameters=args.simulator_parameters,
             split=args.split,
         )
     )
@@ -135,7 +136,7 @@ def _run_teleop(args: argparse.Namespace) -> None:
             teleop.QUICK,
             seed=args.seed,
             n_participants=args.participants,
-            parameters=_simulator(args),
+            parameters=args.simulator_parameters,
             shift_taxels=args.shift,
             adapt=args.adapt,
         )
@@ -162,14 +163,17 @@ def _parameter_changes(text: str) -> Any:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _simulator(args: argparse.Namespace) -> Any:
-    """The parameter set of ``--simulator`` with ``--parameters`` applied."""
+def _simulator(args: argparse.Namespace, prog: str) -> Any:
+    """The parameter set of ``--simulator`` with ``--parameters`` applied; a
+    change the set's other values refuse is a usage error of ``prog``."""
     from ..experiments.tmg import simulator_parameters
 
     try:
         return simulator_parameters(args.simulator, args.parameters)
-    except ValueError as exc:  # e.g. a change the set's other values refuse
-        raise CliError(f"--parameters: {exc}") from None
+    except ValueError as exc:
+        raise UsageError(
+            prog, f"argument --parameters: in the {args.simulator} set, {exc}"
+        ) from None
 
 
 _PARAMETERS = _option(
@@ -356,6 +360,9 @@ def _runner(experiment: Experiment) -> Callable[[argparse.Namespace], int]:
         if args.out is not None:
             check_output_path(args.out, directory=True)
             args.out = Path(args.out)
+        if hasattr(args, "simulator"):  # checked before a cluster is reached
+            prog = "tme " + " ".join(experiment.words)
+            args.simulator_parameters = _simulator(args, prog)
         jobs, scheduler = getattr(args, "jobs", None), getattr(args, "scheduler", None)
         with contextlib.ExitStack() as stack:
             try:

@@ -13,6 +13,7 @@ from .parameters import (
     MECHANISM_GROUPS,
     SIMULATORS,
     TMGParameters,
+    describe_simulator,
     nearest_simulator,
 )
 from .preprocessing import lowpass, preprocess, train_test_split
@@ -71,6 +72,7 @@ __all__ = [
     "Recording",
     "TMGParameters",
     "cycle_profile",
+    "describe_simulator",
     "draw_participant",
     "effort_activation",
     "lowpass",

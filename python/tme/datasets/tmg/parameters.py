@@ -3,6 +3,7 @@ what it models and its default (the table of docs/data.md)."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -13,6 +14,7 @@ __all__ = [
     "SIMULATORS",
     "SPREAD_FIELDS",
     "TMGParameters",
+    "describe_simulator",
     "nearest_simulator",
 ]
 
@@ -272,7 +274,13 @@ class TMGParameters:
         """
         if self.participant_spread == 0:
             return self
-        factor = float(np.exp(rng.normal(0.0, self.participant_spread)))
+        with np.errstate(over="ignore"):  # an overflow is said below, in one line
+            factor = float(np.exp(rng.normal(0.0, self.participant_spread)))
+        if not 0 < factor < np.inf:
+            raise ValueError(
+                f"participant_spread {self.participant_spread!r} drew a participant "
+                f"factor of {factor!r}; expected a finite positive factor"
+            )
         scaled = {
             name: getattr(self, name) * factor
             for name in SPREAD_FIELDS
@@ -377,3 +385,20 @@ def nearest_simulator(parameters: TMGParameters) -> tuple[str, dict[str, float]]
     }
     name = min(changes, key=lambda n: len(changes[n]))
     return name, changes[name]
+
+
+def describe_simulator(parameters: TMGParameters) -> str:
+    """One sentence naming the set of :data:`SIMULATORS` that ``parameters`` are
+    (or are nearest to) and what differs, for a run's report.
+
+    Examples
+    --------
+    >>> describe_simulator(CALIBRATED)
+    'Simulator: the calibrated parameter set.'
+    >>> describe_simulator(TMGParameters(noise_counts=32.0))
+    'Simulator: the original parameter set, changed: {"noise_counts": 32.0}.'
+    """
+    name, changed = nearest_simulator(parameters)
+    if not changed:
+        return f"Simulator: the {name} parameter set."
+    return f"Simulator: the {name} parameter set, changed: {json.dumps(changed)}."

@@ -41,6 +41,10 @@ class Recording:
     movements : tuple of str, default=MOVEMENTS
         Names of the stimulus columns; :data:`TELEOP_MOVEMENTS` for the
         teleoperation protocol. ``stimulus`` has one column per name.
+    activation : ndarray of shape (n, len(movements)), optional
+        The participant's muscle activation that the frames were made from, when
+        known (a simulated recording; the effort mechanisms make it differ from the
+        stimulus). A simulation detail: not compared by ``==``, not saved.
 
     Raises
     ------
@@ -63,6 +67,7 @@ class Recording:
     participant: int = 0
     rate_hz: float = 20.0
     movements: tuple[str, ...] = field(default=MOVEMENTS)
+    activation: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         self.movements = tuple(str(m) for m in self.movements)
@@ -83,6 +88,9 @@ class Recording:
             "phase": (n,),
             "movement": (n,),
         }
+        if self.activation is not None:
+            self.activation = np.asarray(self.activation, dtype=np.float64)
+            expected["activation"] = expected["stimulus"]
         for name, shape in expected.items():
             found = getattr(self, name).shape
             if found != shape:
@@ -104,6 +112,8 @@ class Recording:
             n and (self.stimulus.min() < 0 or self.stimulus.max() > 1)
         ):
             raise ValueError("stimulus must be finite and in [0, 1]")
+        if self.activation is not None and not np.all(np.isfinite(self.activation)):
+            raise ValueError("activation must be finite")
         rate_hz = check_rate(self.rate_hz)
         self.participant = int(self.participant)
         self.rate_hz = rate_hz

@@ -165,6 +165,7 @@ def simulate_recording(
         participant=int(anatomy.participant),
         rate_hz=float(rate_hz),
         movements=protocol.movements,
+        activation=activation,
     )
 
 

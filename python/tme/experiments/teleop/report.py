@@ -10,7 +10,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ...datasets.tmg import TELEOP_MOVEMENTS
+from ...datasets.tmg import TELEOP_MOVEMENTS, describe_simulator
 from ..common import (
     markdown_table,
     progress_lines,
@@ -228,7 +228,8 @@ def describe(result: TeleopResult) -> str:
             f"{'s' if s.n_participants != 1 else ''} x "
             f"{len(_tasks_in(result))} tasks x {len(s.methods)} controllers "
             f"({', '.join(s.methods)}); {s.rate_hz:g} Hz control, "
-            f"{s.task_s:g} s per task; seed {s.seed}.",
+            f"{s.task_s:g} s per task; seed {s.seed}. "
+            + describe_simulator(s.parameters),
             f"World: start {w.start_m} m, objects at {w.object_m} m, A at "
             f"{w.location_a_m} m, B at {w.location_b_m} m (zone +-"
             f"{w.place_tolerance_m} m); objects "

@@ -268,13 +268,14 @@ def main(argv: list[str] | None = None) -> int:
     from .calibration import build_parameters
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
+    chosen = parser.add_mutually_exclusive_group()
+    chosen.add_argument(
         "--knobs",
         metavar="SEARCH_JSON",
         help="a calibration search file whose 'best' knobs make the simulator "
         "(default: the set of --simulator)",
     )
-    parser.add_argument(
+    chosen.add_argument(
         "--simulator",
         choices=tuple(SIMULATORS),
         default="calibrated",
@@ -293,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = run_adaptation(s, n_jobs=args.jobs)
     print(adaptation_table(rows))
     if args.out:
-        payload = {"knobs": args.knobs, "simulator": args.simulator, "rows": rows}
+        simulator = None if args.knobs else args.simulator
+        payload = {"knobs": args.knobs, "simulator": simulator, "rows": rows}
         text = json.dumps(payload, indent=1)
         print("wrote", write_atomic(Path(args.out), text.encode()))
     return 0

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ...datasets.tmg import MOVEMENTS, N_REPETITIONS, nearest_simulator
+from ...datasets.tmg import MOVEMENTS, N_REPETITIONS, describe_simulator
 from ..common import (
     markdown_table,
     progress_lines,
@@ -138,10 +138,7 @@ def describe(result: TmgResult) -> str:
         else ""
     )
     unit = "repetition" if s.cv_folds <= N_REPETITIONS else "stimulus cycle"
-    name, changed = nearest_simulator(s.parameters)
-    params = f" Simulator: the {name} parameter set" + (
-        f", changed: {json.dumps(changed)}." if changed else "."
-    )
+    params = " " + describe_simulator(s.parameters)
     return "\n".join(
         [
             f"Simulated tactile myography (tme.datasets.tmg, NOT the paper's data): "

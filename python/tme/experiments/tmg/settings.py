@@ -160,6 +160,12 @@ def parameter_changes(text: str) -> dict[str, float]:
         raise ValueError(f"not JSON ({exc})") from None
     if not isinstance(values, dict):
         raise ValueError(f"expected a JSON object; found {text!r}")
+    return _checked_changes(values)
+
+
+def _checked_changes(values: dict[str, Any]) -> dict[str, float]:
+    """``values`` as floats, if every key is a :class:`TMGParameters` field and
+    every value a number; a ValueError that says which are not, otherwise."""
     known = [f.name for f in fields(TMGParameters)]
     unknown = sorted(set(values) - set(known))
     if unknown:
@@ -169,7 +175,7 @@ def parameter_changes(text: str) -> dict[str, float]:
     if not all(
         isinstance(v, (int, float)) and not isinstance(v, bool) for v in values.values()
     ):
-        raise ValueError(f"every value must be a number; found {text}")
+        raise ValueError(f"every value must be a number; found {values}")
     return {k: float(v) for k, v in values.items()}
 
 
@@ -196,13 +202,15 @@ def simulator_parameters(
         raise ValueError(
             f"simulator must be one of {tuple(SIMULATORS)}; found {simulator!r}"
         )
-    return replace(SIMULATORS[simulator], **(changes or {}))
+    return replace(SIMULATORS[simulator], **_checked_changes(changes or {}))
 
 
 def parameters_from_json(text: str, simulator: str = "calibrated") -> TMGParameters:
     """Simulator parameters from a JSON object of :class:`TMGParameters` fields.
 
-    The fields not named keep their values in the set named ``simulator``.
+    The fields not named keep their values in the set named ``simulator``: the
+    calibrated set by default (before the calibrated set became the studies'
+    default, they kept those of ``TMGParameters()``, now ``"original"``).
 
     Raises
     ------

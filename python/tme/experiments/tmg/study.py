@@ -136,16 +136,19 @@ def activation_rmse(
     participant's own activation, low-passed like the frames.
 
     The participant follows the stimulus with a lag and a first-order response
-    (:func:`tme.datasets.tmg.participant_activation`), and the 1 Hz low-pass of the
+    (:func:`tme.datasets.tmg.participant_activation`), with the effort mechanisms
+    also a gain, an onset and a ramp shape per cycle; the 1 Hz low-pass of the
     pipeline delays the frames further. A method that recovered the low-passed
     activation exactly from the frames would score this RMSE against the stimulus.
 
     Parameters
     ----------
     recording : Recording
-        A simulated recording of the offline protocol.
+        A simulated recording of the offline protocol. Its ``activation`` is used
+        when it has one (every simulated recording does).
     parameters : TMGParameters, optional
-        The simulator parameters it was made with.
+        The simulator parameters it was made with, for a recording without its
+        ``activation`` (the lag and response only).
     test : ndarray of bool, optional
         The test samples; default the transitions.
 
@@ -161,9 +164,11 @@ def activation_rmse(
     >>> round(activation_rmse(rec), 3)
     0.065
     """
-    act = participant_activation(
-        OFFLINE_PROTOCOL, recording.timestamps, recording.rate_hz, parameters
-    )
+    act = recording.activation
+    if act is None:
+        act = participant_activation(
+            OFFLINE_PROTOCOL, recording.timestamps, recording.rate_hz, parameters
+        )
     test = recording.phase == "transition" if test is None else test
     filtered = lowpass(act, recording.rate_hz)
     return rmse(filtered[test], recording.stimulus[test])
