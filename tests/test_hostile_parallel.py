@@ -672,7 +672,10 @@ def test_one_linear_regime_of_vectors_is_one_expert(seed):
         TME(n_experts="auto", max_experts=4, max_iter=15, random_state=seed), X, y
     )
     assert model.n_experts_ == 1
-    assert [r["n_experts"] for r in model.selection_ if r["chosen"]] == [1]
+    # the rows of the number search: one chosen (the best start of each number
+    # tried with several starts, the split one among them, is marked as well)
+    numbers = [r for r in model.selection_ if r["step"] == "experts"]
+    assert [r["n_experts"] for r in numbers if r["chosen"]] == [1]
 
 
 # ------------------------------------------------------------ the stall rule

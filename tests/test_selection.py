@@ -249,3 +249,41 @@ def test_bad_selection_settings_say_what_was_expected(params, fit_kw, message):
         fit_kw = {"init_labels": labels}
     with pytest.raises(ValueError, match=message):
         tme.TensorMixtureOfExperts(**{"max_iter": 3, **params}).fit(X, y, **fit_kw)
+
+
+def test_split_start_grows_a_merged_expert_back_into_two():
+    """Greedy growth: a two-expert fit that merged two of three regimes is split
+    where it explains its samples worst, and EM from there finds the three."""
+    from tme.candidates import EMSettings, fitted_start, split_start
+    from tme.starts import split_responsibilities, widest_expert
+
+    rng = np.random.default_rng(3)
+    X, y, labels = cp_mixture(rng, 1500, (6, 6), 1, [1, 1, 1], noise=0.02)
+    data, _ = small_problem(X, y, [1, 1])
+    rows = np.arange(len(y))
+    em = EMSettings(max_iter=100, tol=1e-6, verbose=0)
+    merged = np.where(labels == 2, 1, labels)  # regimes 1 and 2 as one expert
+    previous, _ = fitted_start(data, rows, (1, [1, 1]), "labels", merged, 0, em)
+    split = ((rows, rows), "start 2 (split)")
+    state, scores = split_start(
+        data, rows, (1, [1, 1, 1]), previous, "subspace", 0, em, split
+    )
+    assert state.init_used == "split" and len(state.expert_factors) == 3
+    assert scores.row.step == "start 2 (split)" and scores.row.n_experts == 3
+    problem = data.problem(rows, 1, [1, 1, 1])
+    problem.forward(state)
+    found = problem.e_step(state)[0].argmax(axis=1)
+    assert agreement(found, labels, 3) > 0.9
+    # ``previous`` is left as it was (its own forward pass, its two experts)
+    assert len(previous.expert_factors) == 2 and previous.mu.shape[0] == 2
+    # the pieces: the worst expert is the merged one, and a split keeps the mass
+    before = data.problem(rows, 1, [1, 1])
+    before.forward(previous)
+    resp = before.e_step(previous)[0]
+    assert widest_expert(resp, previous.cov) == 1
+    share = rng.uniform(size=len(y))
+    grown = split_responsibilities(resp, 1, share)
+    np.testing.assert_allclose(grown.sum(axis=1), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(
+        grown[:, 1] + grown[:, 2], 0.9 * resp[:, 1] + 0.2 / 3, rtol=1e-12
+    )

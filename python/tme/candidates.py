@@ -24,7 +24,12 @@ from .em import (
     n_free_parameters,
     sample_log_likelihoods,
 )
-from .starts import auto_start, initial_responsibilities
+from .starts import (
+    auto_start,
+    initial_responsibilities,
+    split_responsibilities,
+    widest_expert,
+)
 
 __all__ = [
     "Candidate",
@@ -34,6 +39,7 @@ __all__ = [
     "fitted_start",
     "one_standard_error_choice",
     "refined_cut",
+    "split_start",
     "truncated",
 ]
 
@@ -257,6 +263,54 @@ def fitted_start(
         return state, None
     split, step = scoring
     return state, scored(data, split, step, state, ranks, t0)
+
+
+def split_start(
+    data: FitData,
+    rows: NDArray,
+    ranks: tuple[int, list[int]],
+    previous: EMState,
+    kind: str,
+    seed: int,
+    em: EMSettings,
+    scoring: tuple[tuple[NDArray, NDArray], str],
+) -> tuple[EMState, Scores]:
+    """EM with one expert more than ``previous`` (a fit on the samples ``rows``),
+    started by splitting its worst expert (greedy growth, docs/equations.md,
+    "Choices on held-out samples"): the samples assigned to it (argmax of the
+    posterior) are fitted by a two-expert mixture from the start ``kind``, whose
+    posterior shares its responsibility between the two.
+
+    Returns the state at ``ranks`` (gate rank, expert ranks, one more expert) and
+    its scores."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    before = [f[0].shape[1] for f in previous.expert_factors]
+    problem = data.problem(rows, previous.gate_factors[0].shape[1], before)
+    state = EMState(  # a copy: the forward pass must not touch ``previous``
+        previous.gate_factors,
+        previous.gate_bias,
+        previous.expert_factors,
+        previous.expert_bias,
+        cov=previous.cov,
+    )
+    problem.forward(state)
+    resp, _ = problem.e_step(state)
+    expert = widest_expert(resp, previous.cov)
+    members = np.flatnonzero(resp.argmax(axis=1) == expert)
+    share = np.full(len(resp), 0.5)
+    if len(members) >= 2:
+        sub_rows = np.asarray(rows)[members]
+        sub = data.problem(sub_rows, ranks[0], [before[expert]] * 2)
+        sub_state = sub.start(initial_responsibilities(kind, sub, None, rng), rng)
+        sub.run_em(sub_state, em.max_iter, em.tol, 0)
+        share[members] = sub.e_step(sub_state)[0][:, 0]
+    grown = data.problem(rows, ranks[0], ranks[1])
+    out = grown.start(split_responsibilities(resp, expert, share), rng)
+    grown.run_em(out, em.max_iter, em.tol, em.verbose)
+    out.init_used = "split"
+    split, step = scoring
+    return out, scored(data, split, step, out, ranks, t0)
 
 
 def refined_cut(

@@ -175,7 +175,9 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
     at ``max_rank`` to its strongest rank-one components, the gate first, then
     each expert in turn, each cut refined by a few EM iterations before it is
     scored; experts are counted 1, 2, ... until two in a row fail to improve by
-    one standard error. The choice is then refitted on all samples,
+    one standard error, each number from 3 on also started by splitting the
+    worst expert of the best fit with one fewer (greedy growth,
+    docs/equations.md). The choice is then refitted on all samples,
     warm-started. ``selection_`` lists what was tried.
 
     Examples

@@ -30,6 +30,7 @@ from .candidates import (
     fitted_start,
     one_standard_error_choice,
     refined_cut,
+    split_start,
     start_kind,
     truncated,
 )
@@ -227,13 +228,18 @@ class Selector:
     ) -> EMState:
         """The number of experts: 1, 2, ... fitted on the training part and scored,
         until ``_EXPERT_PATIENCE`` in a row fail to beat the best by one standard
-        error (or ``max_experts``).
+        error (or ``max_experts``). From 3 experts on, one more start grows the
+        best fit of one expert fewer by splitting its worst expert
+        (:func:`tme.candidates.split_start`; at 2, splitting the one expert is
+        the ordinary start).
 
         The seeds of every number's starts are drawn first; with several jobs, as
-        many numbers as jobs are fitted at once and those past the stop dropped,
-        so the table and the choice are those of a sequential run."""
+        many numbers as jobs are fitted at once and those past the stop dropped
+        (the split starts, which need the number before, one at a time), so the
+        table and the choice are those of a sequential run."""
         starts = self.starts
         seeds = self._seeds(max_experts * starts)
+        split_seeds = self._seeds(max_experts)
         tasks = [
             self._start_tasks(
                 self.train,
@@ -250,7 +256,25 @@ class Selector:
             group = tasks[first : first + batch]
             done = map_tasks(fitted_start, [t for g in group for t in g], self.n_jobs)
             for at in range(0, len(done), starts):
-                state, s = self._best_start(done[at : at + starts])
+                k = first + at // starts + 1
+                results = done[at : at + starts]
+                if k >= 3 and self.init != "labels":
+                    split = (self.split, f"start {starts + 1} (split)")
+                    ranks = (gate_rank, rank_of(k))
+                    results = [
+                        *results,
+                        split_start(
+                            self.data,
+                            self.train,
+                            ranks,
+                            states[-1],
+                            start_kind(self.init, len(self.data.shape), 0),
+                            split_seeds[k - 1],
+                            self.em,
+                            split,
+                        ),
+                    ]
+                state, s = self._best_start(results)
                 assert s is not None  # every start of this search is scored
                 rows.append(self._add(replace(s.row, step="experts")))
                 scores.append(s.log_likelihoods)

@@ -27,7 +27,9 @@ __all__ = [
     "STARTS",
     "initial_responsibilities",
     "regression_mixture",
+    "split_responsibilities",
     "subspace_basis",
+    "widest_expert",
 ]
 
 #: The starts ``init`` may name (besides "auto").
@@ -103,6 +105,38 @@ def _kmeans(Y: NDArray, k: int, rng: np.random.Generator) -> NDArray:
         km = KMeans(n_clusters=k, n_init=1, random_state=int(rng.integers(2**31 - 1)))
         assign = km.fit_predict(Z)
     return _smoothed(np.eye(k)[assign])
+
+
+def widest_expert(resp: NDArray, cov: NDArray) -> int:
+    """The expert that explains its samples worst: the largest responsibility
+    mass times the trace of its noise covariance (its share of the residual sum
+    of squares), the one a greedy growth of the mixture splits.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> resp = np.array([[0.9, 0.1], [0.8, 0.2]])
+    >>> widest_expert(resp, np.stack([np.eye(1), 5 * np.eye(1)]))
+    0
+    """
+    return int(np.argmax(resp.sum(axis=0) * np.trace(cov, axis1=1, axis2=2)))
+
+
+def split_responsibilities(resp: NDArray, expert: int, share: NDArray) -> NDArray:
+    """Responsibilities (n, K + 1) with ``expert``'s split in two: a sample keeps
+    ``share`` (n,) of its responsibility for ``expert`` there and moves the rest
+    to a new last expert; smoothed as every start is.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> r = split_responsibilities(np.eye(2), 1, np.array([0.5, 0.0]))
+    >>> np.round(r, 3).tolist()
+    [[0.933, 0.033, 0.033], [0.033, 0.033, 0.933]]
+    """
+    out = np.hstack([resp, resp[:, expert : expert + 1] * (1.0 - share[:, None])])
+    out[:, expert] *= share
+    return _smoothed(out)
 
 
 def _smoothed(resp: NDArray) -> NDArray:
