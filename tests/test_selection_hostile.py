@@ -89,6 +89,8 @@ def test_init_used_of_an_auto_rank_fit_survives_the_file(tmp_path, data):
     ("experts", "rank", "gate_rank", "n_init", "max_experts"),
     [
         ("auto", 1, 1, 3, 2),
+        ("auto", 1, 1, 1, 4),  # split starts from 3 experts on
+        ("auto", 1, 1, 2, 4),
         ("auto", "auto", 1, 2, 2),
         ("auto", "auto", "auto", 1, 2),
         (2, "auto", "auto", 3, 2),

@@ -298,7 +298,9 @@ def split_start(
     resp, _ = problem.e_step(state)
     expert = widest_expert(resp, previous.cov)
     members = np.flatnonzero(resp.argmax(axis=1) == expert)
-    share = np.full(len(resp), 0.5)
+    # off the members (all samples, if fewer than 2), a random share: equal
+    # halves would start the two experts identical, and EM could keep them so
+    share = rng.uniform(0.25, 0.75, len(resp))
     if len(members) >= 2:
         sub_rows = np.asarray(rows)[members]
         sub = data.problem(sub_rows, ranks[0], [before[expert]] * 2)

@@ -155,7 +155,8 @@ class TensorMixtureOfExperts(ModelFileMixin, RegressorMixin, BaseEstimator):
         What a held-out choice tried, in order: one row per candidate with its
         step, number of experts, ranks, mean held-out log-likelihood per sample
         and its standard error, BIC on the training part, seconds, and whether
-        it was chosen. Empty when nothing was chosen.
+        it was chosen (for a start's row: the best start of its candidate, which
+        may be a number of experts not chosen). Empty when nothing was chosen.
 
     Notes
     -----

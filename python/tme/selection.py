@@ -239,7 +239,9 @@ class Selector:
         table and the choice are those of a sequential run."""
         starts = self.starts
         seeds = self._seeds(max_experts * starts)
-        split_seeds = self._seeds(max_experts)
+        # drawn only where a split can happen, so that other fits keep their seeds
+        grows = max_experts >= 3 and self.init != "labels"
+        split_seeds = self._seeds(max_experts) if grows else []
         tasks = [
             self._start_tasks(
                 self.train,
@@ -258,7 +260,7 @@ class Selector:
             for at in range(0, len(done), starts):
                 k = first + at // starts + 1
                 results = done[at : at + starts]
-                if k >= 3 and self.init != "labels":
+                if grows and k >= 3:
                     split = (self.split, f"start {starts + 1} (split)")
                     ranks = (gate_rank, rank_of(k))
                     results = [

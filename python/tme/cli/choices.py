@@ -35,6 +35,9 @@ def candidate_bound(args: argparse.Namespace) -> int:
     ...                         max_rank=3, max_experts=8)
     >>> candidate_bound(ns)
     7
+    >>> candidate_bound(argparse.Namespace(experts="auto", rank=1, gate_rank=1,
+    ...                                    n_init=1, max_rank=3, max_experts=4))
+    8
     """
     starts = args.n_init if args.n_init > 1 else 0
     per_fit = starts + 1  # a row per start, and one for the fit kept
@@ -42,6 +45,9 @@ def candidate_bound(args: argparse.Namespace) -> int:
     ranks_auto = "auto" in (args.rank, args.gate_rank)
     if args.experts == "auto":
         total = args.max_experts * per_fit
+        # from 3 experts on, the split start: its row, and the first start's
+        # when it was the only one
+        total += max(0, args.max_experts - 2) * (1 if starts else 2)
     else:
         total = 0 if ranks_auto else starts
     if ranks_auto:
