@@ -13,25 +13,24 @@ use tme_testkit::{f64_tensor, model_file, FileSpec, Rng, Spec};
 
 // ------------------------------------------------------------------- helpers
 
-/// The configuration of the shared spec, as a JSON value to edit.
+/// The configuration of the shared spec, as a JSON value to edit: the testkit's
+/// configuration with the filter, the input scale, the posture range and holding.
 fn base() -> Value {
-    json!({
-        "rate_hz": 100.0,
+    let extra = json!({
         "filter": {"cutoff_hz": 1.0},
         "input_scale": 1.0,
-        "arm": {
-            "forward":  {"output": 0, "threshold": 0.2, "gain": 0.5},
-            "backward": {"output": 1, "threshold": 0.2, "gain": 0.5},
-            "max_velocity": 0.25
-        },
-        "hand": {
-            "close": {"output": 2, "threshold": 0.2, "gain": 1.5},
-            "open":  {"output": 3, "threshold": 0.2, "gain": 1.5},
-            "max_rate": 1.0,
-            "posture_min": 0.0, "posture_max": 1.0, "initial_posture": 0.0
-        },
         "holding": {"enabled": true, "release_threshold": 0.3}
-    })
+    });
+    let mut v: Value = serde_json::from_str(&tme_testkit::control_config(100.0, extra))
+        .expect("the testkit's configuration is JSON");
+    for (key, value) in [
+        ("posture_min", 0.0),
+        ("posture_max", 1.0),
+        ("initial_posture", 0.0),
+    ] {
+        v["hand"][key] = json!(value);
+    }
+    v
 }
 
 fn config(v: &Value) -> ControlConfig {

@@ -35,6 +35,7 @@ from ...novelty import with_novelty
 from ...parallel import iter_tasks
 from ...recalibration import recalibrate, with_reference
 from ..common import method_inputs, rmse
+from ..teleop.trial import controller_config
 from .methods import ParticipantData, cv_groups, fit_estimator
 from .settings import TmgSettings
 
@@ -71,21 +72,16 @@ def online_rmse(
     settings; docs/control.md, "Online adaptation"), and its final shift estimate.
     ``frames`` are model inputs (no filter, scale 1); ``model`` keeps a novelty
     score."""
-    outputs = {"threshold": 0.2, "gain": 0.5}
-    config = {
-        "rate_hz": rate_hz,
-        "arm": {
-            "forward": {"output": 0, **outputs},
-            "backward": {"output": 1, **outputs},
-            "max_velocity": 1.0,
-        },
-        "hand": {
-            "close": {"output": 2, **outputs},
-            "open": {"output": 3, **outputs},
-            "max_rate": 1.0,
-        },
-        "adaptation": {"enabled": True, "rows": rows},
-    }
+    # the command mapping does not touch the activations scored here
+    config = controller_config(
+        rate_hz,
+        holding=False,
+        cutoff_hz=None,
+        arm_gain=0.5,
+        max_velocity=1.0,
+        hand_gain=0.5,
+    )
+    config["adaptation"] = {"enabled": True, "rows": rows}
     ctrl = Controller(model, config)
     predicted = np.empty(targets.shape)
     for i, frame in enumerate(frames.reshape(len(frames), -1)):
