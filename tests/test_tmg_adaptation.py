@@ -76,3 +76,30 @@ def test_the_reference_recording_is_the_first_sessions_bracelet():
     found = register(reference, preprocess(same), same.stimulus)
     assert abs(found.around) <= 0.25 and abs(found.along) <= 0.25
     assert found.gain == pytest.approx(1.0, abs=0.1)
+
+
+def test_without_switches_a_group_of_the_chosen_set_off(monkeypatch, tmp_path):
+    # --without takes a mechanism group out of the chosen set, for the ablations
+    # of docs/adaptation.md, and the rows' file says which.
+    import json
+
+    from tme.datasets.tmg import SIMULATORS
+    from tme.experiments.tmg import adaptation
+
+    seen = []
+
+    def fake(settings, n_jobs=None):
+        seen.append(settings.parameters)
+        return []
+
+    monkeypatch.setattr(adaptation, "run_adaptation", fake)
+    monkeypatch.setattr(adaptation, "adaptation_table", lambda rows: "")
+    out = tmp_path / "rows.json"
+    argv = ["--without", "deformation", "--without", "rotation", "--out", str(out)]
+    assert adaptation.main(argv) == 0
+    full = SIMULATORS["calibrated"]
+    assert full.uses("deformation") and full.uses("rotation")
+    assert seen == [full.without("deformation").without("rotation")]
+    assert json.loads(out.read_text())["without"] == ["deformation", "rotation"]
+    with pytest.raises(SystemExit):
+        adaptation.main(["--without", "gait"])

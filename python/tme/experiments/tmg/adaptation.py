@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from ...control import Controller
 from ...datasets.tmg import (
+    MECHANISM_GROUPS,
     N_ALONG,
     N_AROUND,
     SIMULATORS,
@@ -277,6 +278,15 @@ def main(argv: list[str] | None = None) -> int:
         default="calibrated",
         help="the simulator's parameter set (default: calibrated)",
     )
+    parser.add_argument(
+        "--without",
+        action="append",
+        default=[],
+        choices=tuple(MECHANISM_GROUPS),
+        metavar="GROUP",
+        help="switch a mechanism group of the chosen set off, for an ablation "
+        f"(repeatable; one of {', '.join(MECHANISM_GROUPS)}; default: none)",
+    )
     parser.add_argument("--participants", type=int, default=9)
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the rows")
@@ -287,11 +297,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.knobs:
         knobs = json.loads(Path(args.knobs).read_text())["best"]
         s = replace(s, parameters=build_parameters(knobs))
+    for group in args.without:
+        s = replace(s, parameters=s.parameters.without(group))
     rows = run_adaptation(s, n_jobs=args.jobs)
     print(adaptation_table(rows))
     if args.out:
         simulator = None if args.knobs else args.simulator
-        payload = {"knobs": args.knobs, "simulator": simulator, "rows": rows}
+        payload = {
+            "knobs": args.knobs,
+            "simulator": simulator,
+            "without": args.without,
+            "rows": rows,
+        }
         text = json.dumps(payload, indent=1)
         print("wrote", write_atomic(Path(args.out), text.encode()))
     return 0
