@@ -88,7 +88,7 @@ def test_without_switches_a_group_of_the_chosen_set_off(monkeypatch, tmp_path):
 
     seen = []
 
-    def fake(settings, n_jobs=None):
+    def fake(settings, n_jobs=None, first=0):
         seen.append(settings.parameters)
         return []
 
@@ -103,3 +103,47 @@ def test_without_switches_a_group_of_the_chosen_set_off(monkeypatch, tmp_path):
     assert json.loads(out.read_text())["without"] == ["deformation", "rotation"]
     with pytest.raises(SystemExit):
         adaptation.main(["--without", "gait"])
+
+
+def test_guarded_keeps_the_recalibration_only_where_the_recording_says_so(rows):
+    from tme.experiments.tmg.adaptation import guarded_rmse
+
+    for r in rows:
+        found = r["found_aligned"]
+        helped = found["rmse_after"] < found["rmse_before"]
+        expected = r["recalibrated_aligned"] if helped else r["redonned"]
+        assert guarded_rmse(r) == expected
+    # both branches, on a row made to take the other one
+    r = dict(rows[0])
+    before = r["found_aligned"]["rmse_before"]
+    for after, key in ((before / 2, "recalibrated_aligned"), (before, "redonned")):
+        r["found_aligned"] = {**rows[0]["found_aligned"], "rmse_after": after}
+        assert guarded_rmse(r) == r[key]
+    # the table has one cell per column of its header, in every row
+    lines = adaptation_table(rows).splitlines()
+    assert len({line.count("|") for line in lines}) == 1
+
+
+def test_a_later_range_of_participants_holds_new_participants(rows):
+    later = run_adaptation(
+        TmgSettings(
+            n_participants=1, rate_hz=5.0, rr_alphas=(1.0,), tme_ranks=((1, 1),)
+        ),
+        methods=("RR",),
+        first=1,
+    )
+    assert [r["participant"] for r in later] == [1]
+    same = [r for r in rows if r["participant"] == 1 and r["method"] == "RR"]
+    assert later[0]["same_session"] == same[0]["same_session"]
+    assert later[0]["donning"] == same[0]["donning"]
+
+
+def test_table_prints_the_stored_rows(rows, tmp_path, capsys):
+    import json
+
+    from tme.experiments.tmg import adaptation
+
+    stored = tmp_path / "rows.json"
+    stored.write_text(json.dumps({"rows": rows}))
+    assert adaptation.main(["--table", str(stored)]) == 0
+    assert capsys.readouterr().out.strip() == adaptation_table(rows)

@@ -40,7 +40,7 @@ from ..teleop.trial import controller_config
 from .methods import ParticipantData, cv_groups, fit_estimator
 from .settings import TmgSettings
 
-__all__ = ["ADAPTED_METHODS", "adaptation_table", "run_adaptation"]
+__all__ = ["ADAPTED_METHODS", "adaptation_table", "guarded_rmse", "run_adaptation"]
 
 #: Methods whose models recalibration adapts.
 ADAPTED_METHODS = ("RR", "TME")
@@ -198,6 +198,7 @@ def run_adaptation(
     settings: TmgSettings | None = None,
     methods: tuple[str, ...] = ADAPTED_METHODS,
     n_jobs: int | None = None,
+    first: int = 0,
 ) -> list[dict[str, Any]]:
     """Every method of ``methods`` on every participant of ``settings``.
 
@@ -210,6 +211,10 @@ def run_adaptation(
         Any of :data:`ADAPTED_METHODS`.
     n_jobs : int, optional
         Participants at once (:mod:`tme.parallel`).
+    first : int
+        The first participant: the study runs participants ``first`` to ``first +
+        settings.n_participants - 1`` (each participant's draws depend on its
+        number and the seed only, so a later range holds new participants).
 
     Returns
     -------
@@ -231,26 +236,41 @@ def run_adaptation(
     unknown = [m for m in methods if m not in ADAPTED_METHODS]
     if unknown or not methods:
         raise ValueError(f"methods must be among {ADAPTED_METHODS}; found {methods}")
-    tasks = [(p, s, tuple(methods)) for p in range(s.n_participants)]
+    tasks = [(p, s, tuple(methods)) for p in range(first, first + s.n_participants)]
     return [row for rows in iter_tasks(_participant, tasks, n_jobs) for row in rows]
 
 
+def guarded_rmse(row: dict[str, Any]) -> float:
+    """The re-donned session's RMSE with the recalibration on the aligned short
+    reference kept only where it lowered the model's error on the calibration
+    recording itself (``rmse_after < rmse_before``), which a user can check
+    without the session's targets; else the re-donned RMSE, as if the
+    recalibration had been refused."""
+    found = row["found_aligned"]
+    if found["rmse_after"] < found["rmse_before"]:
+        return float(row["recalibrated_aligned"])
+    return float(row["redonned"])
+
+
 def adaptation_table(rows: list[dict[str, Any]]) -> str:
-    """Mean +- s.d. (ddof = 1) over participants of each RMSE, and the ratio of
-    the recalibrated (on the aligned short reference) to the same-session RMSE,
-    per method, as markdown."""
+    """Mean +- s.d. (ddof = 1) over participants of each RMSE (the guarded one of
+    :func:`guarded_rmse` among them), and the ratio of the recalibrated (on the
+    aligned short reference) to the same-session RMSE, per method, as markdown."""
     lines = [
         "| method | same session | re-donned | registration on the training "
         "recording | on a short reference | on a short reference aligned to the "
         "training recording | model error | online, same session | online, "
-        "re-donned | aligned / same session |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "re-donned | aligned, kept where it lowers the calibration recording's "
+        "error | aligned / same session |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
         cells = []
-        for key in _COLUMNS:
-            v = np.array([r[key] for r in mine])
+        for key in (*_COLUMNS, "guarded"):
+            v = np.array(
+                [guarded_rmse(r) if key == "guarded" else r[key] for r in mine]
+            )
             sd = float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
             cells.append(f"{v.mean():.4f} +- {sd:.4f}")
         ratio = np.array([r["recalibrated_aligned"] / r["same_session"] for r in mine])
@@ -288,9 +308,24 @@ def main(argv: list[str] | None = None) -> int:
         f"(repeatable; one of {', '.join(MECHANISM_GROUPS)}; default: none)",
     )
     parser.add_argument("--participants", type=int, default=9)
+    parser.add_argument(
+        "--first-participant",
+        type=int,
+        default=0,
+        help="the number of the first participant (default: 0)",
+    )
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the rows")
+    parser.add_argument(
+        "--table",
+        metavar="ROWS_JSON",
+        help="print the table of the rows that an earlier run wrote with --out, "
+        "and run nothing",
+    )
     args = parser.parse_args(argv)
+    if args.table:
+        print(adaptation_table(json.loads(Path(args.table).read_text())["rows"]))
+        return 0
     s = TmgSettings(
         n_participants=args.participants, parameters=SIMULATORS[args.simulator]
     )
@@ -299,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         s = replace(s, parameters=build_parameters(knobs))
     for group in args.without:
         s = replace(s, parameters=s.parameters.without(group))
-    rows = run_adaptation(s, n_jobs=args.jobs)
+    rows = run_adaptation(s, n_jobs=args.jobs, first=args.first_participant)
     print(adaptation_table(rows))
     if args.out:
         simulator = None if args.knobs else args.simulator
