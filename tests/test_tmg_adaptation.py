@@ -103,6 +103,14 @@ def test_without_switches_a_group_of_the_chosen_set_off(monkeypatch, tmp_path):
     assert json.loads(out.read_text())["without"] == ["deformation", "rotation"]
     with pytest.raises(SystemExit):
         adaptation.main(["--without", "gait"])
+    # --parameters changes fields of the chosen set, checked as reproduce's is
+    seen.clear()
+    assert adaptation.main(["--parameters", '{"session_shift": 0}']) == 0
+    assert seen[0].session_shift == 0.0 != full.session_shift
+    assert seen[0].supination_taxels == full.supination_taxels
+    for bad in ('{"session_shfit": 0}', '{"session_shift": "no"}', "[1]"):
+        with pytest.raises(SystemExit):
+            adaptation.main(["--parameters", bad])
 
 
 def test_guarded_keeps_the_recalibration_only_where_the_recording_says_so(rows):

@@ -38,7 +38,7 @@ from ...recalibration import recalibrate, with_reference
 from ..common import method_inputs, rmse
 from ..teleop.trial import controller_config
 from .methods import ParticipantData, cv_groups, fit_estimator
-from .settings import TmgSettings
+from .settings import TmgSettings, parameter_changes
 
 __all__ = ["ADAPTED_METHODS", "adaptation_table", "guarded_rmse", "run_adaptation"]
 
@@ -279,6 +279,14 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _changes(text: str) -> dict[str, float]:
+    """``--parameters``, checked as ``tme reproduce tmg`` checks it."""
+    try:
+        return parameter_changes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.adaptation``: prints the table, writes the
     rows as JSON."""
@@ -297,6 +305,14 @@ def main(argv: list[str] | None = None) -> int:
         choices=tuple(SIMULATORS),
         default="calibrated",
         help="the simulator's parameter set (default: calibrated)",
+    )
+    parser.add_argument(
+        "--parameters",
+        metavar="JSON",
+        type=_changes,
+        default={},
+        help="changes to the chosen set, a JSON object of TMGParameters fields, "
+        "e.g. '{\"session_shift\": 0}' (default: none)",
     )
     parser.add_argument(
         "--without",
@@ -332,6 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.knobs:
         knobs = json.loads(Path(args.knobs).read_text())["best"]
         s = replace(s, parameters=build_parameters(knobs))
+    s = replace(s, parameters=replace(s.parameters, **args.parameters))
     for group in args.without:
         s = replace(s, parameters=s.parameters.without(group))
     rows = run_adaptation(s, n_jobs=args.jobs, first=args.first_participant)
@@ -341,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         payload = {
             "knobs": args.knobs,
             "simulator": simulator,
+            "parameters": args.parameters,
             "without": args.without,
             "rows": rows,
         }
