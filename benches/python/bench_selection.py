@@ -21,10 +21,15 @@ c. ranks ``"auto"`` (``max_rank=3``) on the simulated tactile participants of
    random samples.
 d. ``n_experts="auto"`` (``max_experts=8``, ranks 1, no labels, held out as in
    c) on the same participants: the number chosen (target: 6).
+e. what d's choice sees, against what the test says: every number of experts
+   1..8 fixed (ranks 1, no labels, the default start), fitted on the fitted part
+   of a held-out split like d's (``tme.selection.held_out_split``, the same
+   groups) and scored on its held-out part (log-likelihood per sample, RMSE);
+   then fitted on all the training samples and scored on the test transitions.
 
 BLAS is pinned to one thread (set before NumPy is imported). Usage::
 
-    python benches/python/bench_selection.py [--part a|b|c|d] [--seeds 0 1 2] \
+    python benches/python/bench_selection.py [--part a|b|c|d|e] [--seeds 0 1 2] \
         [--participants 0 1 ... 8] [--held-out cycle|repetition|random] \
         [--simulator calibrated|original]
 """
@@ -41,6 +46,7 @@ import platform  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
+import numpy as np  # noqa: E402
 import tme  # noqa: E402
 from tme.datasets import make_cp_mixture, make_tme_data  # noqa: E402
 from tme.datasets.tmg import SIMULATORS  # noqa: E402
@@ -48,6 +54,7 @@ from tme.experiments.common import rmse  # noqa: E402
 from tme.experiments.shapes import true_weights  # noqa: E402
 from tme.experiments.tmg import TmgSettings  # noqa: E402
 from tme.experiments.tmg.study import participant_data  # noqa: E402
+from tme.selection import held_out_split  # noqa: E402
 
 #: The fixed (gate, expert) rank pairs part c compares the choice with.
 _PAIRS = [(g, e) for g in (1, 2, 3) for e in (1, 2, 3)]
@@ -104,6 +111,36 @@ def part_b(seeds: list[int]) -> None:
             f"| {seed} | {auto.gate_rank_} | {auto.expert_rank_} | {t_auto:.1f} | "
             f"{t_fixed:.1f} | {t_auto / t_fixed:.2f} |"
         )
+
+
+def part_e(participants: list[int], held_out: str, settings: TmgSettings) -> None:
+    print("e. every fixed number of experts (ranks 1, no labels) on the tactile")
+    print(
+        f"   participants: held out by {held_out} as d's choice sees it, and the test"
+    )
+    print(
+        "| participant | K | held-out log-likelihood per sample | held-out RMSE | "
+        "test RMSE |"
+    )
+    print("| --- | --- | --- | --- | --- |")
+    for p in participants:
+        _, d, y_test, _ = participant_data(p, settings)
+        n = len(d.Y_train)
+        fitted, valid = held_out_split(
+            n, 0.2, _held_out_groups(d, held_out), np.random.RandomState(0), 16, "e"
+        )
+        for k in range(1, 9):
+            part = tme.TensorMixtureOfExperts(k, 1, 1, random_state=0)
+            _quiet_fit(part, d.X_train[fitted], d.Y_train[fitted])
+            xv, yv = d.X_train[valid], d.Y_train[valid]
+            ll = part.log_likelihood(xv, yv) / len(valid)
+            whole = tme.TensorMixtureOfExperts(k, 1, 1, random_state=0)
+            _quiet_fit(whole, d.X_train, d.Y_train)
+            print(
+                f"| {p} | {k} | {ll:.2f} | {rmse(part.predict(xv), yv):.4f} | "
+                f"{rmse(whole.predict(d.X_test), y_test):.4f} |",
+                flush=True,
+            )
 
 
 def _quiet_fit(model: tme.TensorMixtureOfExperts, *args, **kw) -> float:
@@ -186,7 +223,7 @@ def part_d(participants: list[int], held_out: str, settings: TmgSettings) -> Non
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("--part", choices=("a", "b", "c", "d"), default=None)
+    parser.add_argument("--part", choices=("a", "b", "c", "d", "e"), default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--participants", type=int, nargs="+", default=list(range(9)))
     parser.add_argument(
@@ -204,6 +241,8 @@ def main() -> None:
         part_c(args.participants, args.held_out, settings)
     if args.part in (None, "d"):
         part_d(args.participants, args.held_out, settings)
+    if args.part in (None, "e"):
+        part_e(args.participants, args.held_out, settings)
 
 
 if __name__ == "__main__":
