@@ -86,10 +86,11 @@ def test_without_switches_a_group_of_the_chosen_set_off(monkeypatch, tmp_path):
     from tme.datasets.tmg import SIMULATORS
     from tme.experiments.tmg import adaptation
 
-    seen = []
+    seen, firsts = [], []
 
     def fake(settings, n_jobs=None, first=0):
         seen.append(settings.parameters)
+        firsts.append(first)
         return []
 
     monkeypatch.setattr(adaptation, "run_adaptation", fake)
@@ -100,17 +101,73 @@ def test_without_switches_a_group_of_the_chosen_set_off(monkeypatch, tmp_path):
     full = SIMULATORS["calibrated"]
     assert full.uses("deformation") and full.uses("rotation")
     assert seen == [full.without("deformation").without("rotation")]
-    assert json.loads(out.read_text())["without"] == ["deformation", "rotation"]
-    with pytest.raises(SystemExit):
-        adaptation.main(["--without", "gait"])
-    # --parameters changes fields of the chosen set, checked as reproduce's is
+    stored = json.loads(out.read_text())
+    assert stored["without"] == ["deformation", "rotation"]
+    assert stored["parameters"] == {} and stored["first_participant"] == 0
+    # --parameters changes fields of the chosen set, checked as reproduce's is;
+    # --first-participant reaches the run and its file
     seen.clear()
-    assert adaptation.main(["--parameters", '{"session_shift": 0}']) == 0
+    argv = ["--parameters", '{"session_shift": 0}', "--first-participant", "9"]
+    assert adaptation.main([*argv, "--out", str(out)]) == 0
     assert seen[0].session_shift == 0.0 != full.session_shift
     assert seen[0].supination_taxels == full.supination_taxels
-    for bad in ('{"session_shfit": 0}', '{"session_shift": "no"}', "[1]"):
-        with pytest.raises(SystemExit):
-            adaptation.main(["--parameters", bad])
+    assert firsts[-1] == 9
+    stored = json.loads(out.read_text())
+    assert stored["parameters"] == {"session_shift": 0.0}
+    assert stored["first_participant"] == 9
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--without", "gait"], "invalid choice"),
+        (["--parameters", '{"session_shfit": 0}'], "session_shfit"),
+        (["--parameters", '{"session_shift": "no"}'], "session_shift"),
+        (["--parameters", "[1]"], "JSON object"),
+        # a value the set refuses, before any work
+        (["--parameters", '{"session_shift": -1}'], "in the calibrated set"),
+        # --without would undo the change unseen
+        (
+            ["--parameters", '{"pattern_widen": 3}', "--without", "deformation"],
+            "pattern_widen: in the group 'deformation'",
+        ),
+        (["--first-participant", "-1"], "integer >= 0"),
+        (["--participants", "0"], "integer >= 1"),
+        (["--out", "/nonexistent-tme-folder/rows.json"], "does not exist"),
+        (["--table", "rows.json", "--jobs", "2"], "takes no other option"),
+        (["--knobs", "/nonexistent-tme-folder/s.json"], "cannot be read"),
+    ],
+)
+def test_refused_options_are_usage_errors_before_any_run(
+    argv, message, monkeypatch, capsys
+):
+    from tme.experiments.tmg import adaptation
+
+    def never(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(adaptation, "run_adaptation", never)
+    with pytest.raises(SystemExit) as excinfo:
+        adaptation.main(argv)
+    assert excinfo.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_the_output_may_not_be_the_knobs_file(monkeypatch, tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    from tme.experiments.tmg import adaptation
+
+    knobs = tmp_path / "search.json"
+    docs = Path(__file__).resolve().parents[1] / "docs" / "calibration"
+    shutil.copy(docs / "search-3.json", knobs)
+    before = knobs.read_bytes()
+    monkeypatch.setattr(adaptation, "run_adaptation", lambda *a, **k: 1 / 0)
+    with pytest.raises(SystemExit) as excinfo:
+        adaptation.main(["--knobs", str(knobs), "--out", str(knobs)])
+    assert excinfo.value.code == 2 and "also an input" in capsys.readouterr().err
+    assert knobs.read_bytes() == before
 
 
 def test_guarded_keeps_the_recalibration_only_where_the_recording_says_so(rows):
@@ -127,12 +184,19 @@ def test_guarded_keeps_the_recalibration_only_where_the_recording_says_so(rows):
     for after, key in ((before / 2, "recalibrated_aligned"), (before, "redonned")):
         r["found_aligned"] = {**rows[0]["found_aligned"], "rmse_after": after}
         assert guarded_rmse(r) == r[key]
-    # the table has one cell per column of its header, in every row
+    # the table has one cell per column of its header, in every row, and the
+    # guarded column is the mean of guarded_rmse
     lines = adaptation_table(rows).splitlines()
     assert len({line.count("|") for line in lines}) == 1
+    header = [c.strip() for c in lines[0].split("|")]
+    column = next(i for i, c in enumerate(header) if c.startswith("aligned, kept"))
+    for line in lines[2:]:
+        cells = [c.strip() for c in line.split("|")]
+        mine = [guarded_rmse(r) for r in rows if r["method"] == cells[1]]
+        assert float(cells[column].split()[0]) == pytest.approx(np.mean(mine), abs=5e-5)
 
 
-def test_a_later_range_of_participants_holds_new_participants(rows):
+def test_participant_numbers_are_absolute_in_a_later_range(rows):
     later = run_adaptation(
         TmgSettings(
             n_participants=1, rate_hz=5.0, rr_alphas=(1.0,), tme_ranks=((1, 1),)
@@ -155,3 +219,9 @@ def test_table_prints_the_stored_rows(rows, tmp_path, capsys):
     stored.write_text(json.dumps({"rows": rows}))
     assert adaptation.main(["--table", str(stored)]) == 0
     assert capsys.readouterr().out.strip() == adaptation_table(rows)
+    # rows of an earlier version, without the guarded column's record
+    old = [{k: v for k, v in r.items() if k != "found_aligned"} for r in rows]
+    stored.write_text(json.dumps({"rows": old}))
+    with pytest.raises(SystemExit) as excinfo:
+        adaptation.main(["--table", str(stored)])
+    assert excinfo.value.code == 2 and "found_aligned" in capsys.readouterr().err

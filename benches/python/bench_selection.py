@@ -114,9 +114,11 @@ def part_b(seeds: list[int]) -> None:
 
 
 def part_e(participants: list[int], held_out: str, settings: TmgSettings) -> None:
-    print("e. every fixed number of experts (ranks 1, no labels) on the tactile")
+    """Every fixed K on part d's held-out split, from the default start only."""
+    print("e. every fixed number of experts (ranks 1, no labels, the default start)")
     print(
-        f"   participants: held out by {held_out} as d's choice sees it, and the test"
+        f"   on the tactile participants: on d's held-out split (by {held_out}), "
+        "and the test"
     )
     print(
         "| participant | K | held-out log-likelihood per sample | held-out RMSE | "

@@ -155,12 +155,10 @@ def _run_hdemg(args: argparse.Namespace) -> None:
 
 def _parameter_changes(text: str) -> Any:
     """``--parameters``: a JSON object of TMGParameters fields."""
-    from ..experiments.tmg import parameter_changes
+    # imported here, so that the CLI's start does not load the experiments
+    from ..experiments.tmg import parameter_option
 
-    try:
-        return parameter_changes(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+    return parameter_option(text)
 
 
 def _simulator(args: argparse.Namespace, prog: str) -> Any:

@@ -29,16 +29,17 @@ from ...datasets.tmg import (
     simulate_calibration,
     simulate_redonned,
 )
-from ...files import write_atomic
+from ...files import check_output_path, write_atomic
 from ...io import read_model
 from ...loading import from_model_file
 from ...novelty import with_novelty
 from ...parallel import iter_tasks
 from ...recalibration import recalibrate, with_reference
+from ...validation import check_int
 from ..common import method_inputs, rmse
 from ..teleop.trial import controller_config
 from .methods import ParticipantData, cv_groups, fit_estimator
-from .settings import TmgSettings, parameter_changes
+from .settings import TmgSettings, parameter_option
 
 __all__ = ["ADAPTED_METHODS", "adaptation_table", "guarded_rmse", "run_adaptation"]
 
@@ -233,6 +234,7 @@ def run_adaptation(
         chosen hyperparameters.
     """
     s = TmgSettings() if settings is None else settings
+    first = check_int("first", first, 0)
     unknown = [m for m in methods if m not in ADAPTED_METHODS]
     if unknown or not methods:
         raise ValueError(f"methods must be among {ADAPTED_METHODS}; found {methods}")
@@ -241,11 +243,30 @@ def run_adaptation(
 
 
 def guarded_rmse(row: dict[str, Any]) -> float:
-    """The re-donned session's RMSE with the recalibration on the aligned short
-    reference kept only where it lowered the model's error on the calibration
-    recording itself (``rmse_after < rmse_before``), which a user can check
-    without the session's targets; else the re-donned RMSE, as if the
-    recalibration had been refused."""
+    """The re-donned session's RMSE with the guarded recalibration.
+
+    The recalibration on the aligned short reference is kept only where it
+    lowered the model's error on the calibration recording itself
+    (``rmse_after < rmse_before``), which a user can check without the
+    session's targets; elsewhere it is refused and the re-donned RMSE stands.
+
+    Parameters
+    ----------
+    row : dict
+        A row of :func:`run_adaptation`.
+
+    Returns
+    -------
+    float
+        ``row["recalibrated_aligned"]`` or ``row["redonned"]``.
+
+    Examples
+    --------
+    >>> row = {"redonned": 0.3, "recalibrated_aligned": 0.2,
+    ...        "found_aligned": {"rmse_before": 0.5, "rmse_after": 0.4}}
+    >>> guarded_rmse(row)
+    0.2
+    """
     found = row["found_aligned"]
     if found["rmse_after"] < found["rmse_before"]:
         return float(row["recalibrated_aligned"])
@@ -279,19 +300,38 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _changes(text: str) -> dict[str, float]:
-    """``--parameters``, checked as ``tme reproduce tmg`` checks it."""
+def _at_least(minimum: int) -> Any:
+    """An argparse ``type``: an integer ``>= minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer >= {minimum}; found {text!r}"
+            )
+        return value
+
+    return parse
+
+
+def _read_json(path: str, key: str) -> Any:
+    """The ``key`` of the JSON object in the file at ``path``; a ValueError that
+    says what was found instead."""
     try:
-        return parameter_changes(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+        payload = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    except ValueError as exc:  # JSONDecodeError and bad UTF-8
+        raise ValueError(f"{path}: not a JSON file ({exc})") from None
+    if not isinstance(payload, dict) or key not in payload:
+        raise ValueError(f"{path}: expected a JSON object with {key!r}; not found")
+    return payload[key]
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m tme.experiments.tmg.adaptation``: prints the table, writes the
-    rows as JSON."""
-    from .calibration import build_parameters
-
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     chosen = parser.add_mutually_exclusive_group()
     chosen.add_argument(
@@ -303,63 +343,140 @@ def main(argv: list[str] | None = None) -> int:
     chosen.add_argument(
         "--simulator",
         choices=tuple(SIMULATORS),
-        default="calibrated",
         help="the simulator's parameter set (default: calibrated)",
     )
     parser.add_argument(
         "--parameters",
         metavar="JSON",
-        type=_changes,
-        default={},
+        type=parameter_option,
         help="changes to the chosen set, a JSON object of TMGParameters fields, "
-        "e.g. '{\"session_shift\": 0}' (default: none)",
+        "e.g. '{\"session_shift\": 0}'; not a field of a group given to "
+        "--without (default: none)",
     )
     parser.add_argument(
         "--without",
         action="append",
-        default=[],
         choices=tuple(MECHANISM_GROUPS),
         metavar="GROUP",
         help="switch a mechanism group of the chosen set off, for an ablation "
         f"(repeatable; one of {', '.join(MECHANISM_GROUPS)}; default: none)",
     )
-    parser.add_argument("--participants", type=int, default=9)
+    parser.add_argument(
+        "--participants",
+        type=_at_least(1),
+        help="how many participants (default: 9)",
+    )
     parser.add_argument(
         "--first-participant",
-        type=int,
-        default=0,
+        type=_at_least(0),
         help="the number of the first participant (default: 0)",
     )
-    parser.add_argument("--jobs", type=int, default=None)
-    parser.add_argument("--out", help="JSON file for the rows")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        help="participants at once (default: joblib's, one)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="ROWS_JSON",
+        help="JSON file for the rows, checked before the run (default: none)",
+    )
     parser.add_argument(
         "--table",
         metavar="ROWS_JSON",
         help="print the table of the rows that an earlier run wrote with --out, "
-        "and run nothing",
+        "and run nothing (no other option goes with it)",
     )
-    args = parser.parse_args(argv)
-    if args.table:
-        print(adaptation_table(json.loads(Path(args.table).read_text())["rows"]))
-        return 0
-    s = TmgSettings(
-        n_participants=args.participants, parameters=SIMULATORS[args.simulator]
-    )
+    return parser
+
+
+def _stored_table(path: str) -> str:
+    """The table of the rows file at ``path``; a ValueError that says why not."""
+    rows = _read_json(path, "rows")
+    try:
+        return adaptation_table(rows)
+    except KeyError as exc:
+        raise ValueError(
+            f"{path}: a row has no {exc.args[0]!r}: not written by --out of this "
+            "version (the guarded column needs 'found_aligned')"
+        ) from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise ValueError(f"{path}: its rows are not --out's rows ({exc})") from None
+
+
+def _settings(args: argparse.Namespace) -> TmgSettings:
+    """The run's settings from its options; a ValueError says what is refused."""
+    from .calibration import build_parameters
+
+    changes = args.parameters or {}
+    for group in args.without or ():
+        # applied after --parameters, --without would undo such a change unseen
+        clash = sorted(set(changes) & set(MECHANISM_GROUPS[group]))
+        if clash:
+            raise ValueError(
+                f"argument --parameters: {', '.join(clash)}: in the group "
+                f"{group!r}, which --without switches off"
+            )
     if args.knobs:
-        knobs = json.loads(Path(args.knobs).read_text())["best"]
-        s = replace(s, parameters=build_parameters(knobs))
-    s = replace(s, parameters=replace(s.parameters, **args.parameters))
-    for group in args.without:
-        s = replace(s, parameters=s.parameters.without(group))
-    rows = run_adaptation(s, n_jobs=args.jobs, first=args.first_participant)
+        try:
+            knobs = _read_json(args.knobs, "best")
+        except ValueError as exc:
+            raise ValueError(f"argument --knobs: {exc}") from None
+        parameters = build_parameters(knobs)
+        name = f"set of {args.knobs}"
+    else:
+        parameters = SIMULATORS[args.simulator or "calibrated"]
+        name = f"{args.simulator or 'calibrated'} set"
+    try:
+        parameters = replace(parameters, **changes)
+    except ValueError as exc:
+        raise ValueError(f"argument --parameters: in the {name}, {exc}") from None
+    for group in args.without or ():
+        parameters = parameters.without(group)
+    n = 9 if args.participants is None else args.participants
+    return TmgSettings(n_participants=n, parameters=parameters)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tme.experiments.tmg.adaptation``: prints the table, writes the
+    rows as JSON."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.table is not None:
+        given = [
+            option
+            for option, value in vars(args).items()
+            if option != "table" and value is not None
+        ]
+        if given:
+            parser.error(
+                "argument --table: runs nothing, so it takes no other option; "
+                f"found --{', --'.join(g.replace('_', '-') for g in given)}"
+            )
+        try:
+            print(_stored_table(args.table))
+        except ValueError as exc:
+            parser.error(f"argument --table: {exc}")
+        return 0
+    try:
+        s = _settings(args)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.out is not None:  # checked before minutes of work, not after
+        try:
+            check_output_path(args.out, inputs=[args.knobs] if args.knobs else [])
+        except OSError as exc:
+            parser.error(f"argument --out: {exc}")
+    first = args.first_participant or 0
+    rows = run_adaptation(s, n_jobs=args.jobs, first=first)
     print(adaptation_table(rows))
-    if args.out:
-        simulator = None if args.knobs else args.simulator
+    if args.out is not None:
         payload = {
             "knobs": args.knobs,
-            "simulator": simulator,
-            "parameters": args.parameters,
-            "without": args.without,
+            "simulator": None if args.knobs else args.simulator or "calibrated",
+            "parameters": args.parameters or {},
+            "without": args.without or [],
+            "first_participant": first,
             "rows": rows,
         }
         text = json.dumps(payload, indent=1)

@@ -3,6 +3,7 @@ the methods it compares."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -17,6 +18,7 @@ __all__ = [
     "SPLITS",
     "TmgSettings",
     "parameter_changes",
+    "parameter_option",
     "parameters_from_json",
     "simulator_parameters",
 ]
@@ -161,6 +163,21 @@ def parameter_changes(text: str) -> dict[str, float]:
     if not isinstance(values, dict):
         raise ValueError(f"expected a JSON object; found {text!r}")
     return _checked_changes(values)
+
+
+def parameter_option(text: str) -> dict[str, float]:
+    """:func:`parameter_changes` as an argparse ``type`` (``--parameters``): the
+    same checks, a refusal raised as :class:`argparse.ArgumentTypeError`.
+
+    Examples
+    --------
+    >>> parameter_option('{"session_shift": 0}')
+    {'session_shift': 0.0}
+    """
+    try:
+        return parameter_changes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _checked_changes(values: dict[str, Any]) -> dict[str, float]:
