@@ -225,3 +225,34 @@ def test_table_prints_the_stored_rows(rows, tmp_path, capsys):
     with pytest.raises(SystemExit) as excinfo:
         adaptation.main(["--table", str(stored)])
     assert excinfo.value.code == 2 and "found_aligned" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "adaptation-participants-9-17.json",
+        "adaptation-without-deformation.json",
+        "adaptation-without-rotation.json",
+    ],
+)
+def test_the_documented_figures_are_the_stored_rows(name):
+    # docs/adaptation.md quotes these runs' re-donned, aligned and guarded cells;
+    # they must be what the stored rows give, not copied by hand wrongly.
+    import json
+    from pathlib import Path
+
+    from tme.experiments.tmg.adaptation import guarded_rmse
+
+    root = Path(__file__).resolve().parents[1]
+    rows = json.loads((root / "docs" / "calibration" / name).read_text())["rows"]
+    doc = (root / "docs" / "adaptation.md").read_text()
+    for method in ("RR", "TME"):
+        mine = [r for r in rows if r["method"] == method]
+        assert len(mine) == 9
+        for values in (
+            [r["redonned"] for r in mine],
+            [r["recalibrated_aligned"] for r in mine],
+            [guarded_rmse(r) for r in mine],
+        ):
+            cell = f"{np.mean(values):.4f} +- {np.std(values, ddof=1):.4f}"
+            assert cell in doc, (name, method, cell)
