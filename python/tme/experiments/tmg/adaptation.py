@@ -374,7 +374,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--jobs",
         type=int,
-        help="participants at once (default: joblib's, one)",
+        help="participants at once (default: one at a time)",
     )
     parser.add_argument(
         "--out",
