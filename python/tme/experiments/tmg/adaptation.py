@@ -39,7 +39,7 @@ from ...validation import check_int
 from ..common import method_inputs, rmse
 from ..teleop.trial import controller_config
 from .methods import ParticipantData, cv_groups, fit_estimator
-from .settings import TmgSettings, parameter_option
+from .settings import TmgSettings, parameter_option, simulator_parameters
 
 __all__ = ["ADAPTED_METHODS", "adaptation_table", "guarded_rmse", "run_adaptation"]
 
@@ -300,23 +300,6 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _at_least(minimum: int) -> Any:
-    """An argparse ``type``: an integer ``>= minimum``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(
-                f"expected an integer >= {minimum}; found {text!r}"
-            )
-        return value
-
-    return parse
-
-
 def _read_json(path: str, key: str) -> Any:
     """The ``key`` of the JSON object in the file at ``path``; a ValueError that
     says what was found instead."""
@@ -332,6 +315,9 @@ def _read_json(path: str, key: str) -> Any:
 
 
 def _parser() -> argparse.ArgumentParser:
+    # the command line's own option type, as the experiments' __main__ take the CLI
+    from ...cli.parsing import int_at_least
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     chosen = parser.add_mutually_exclusive_group()
     chosen.add_argument(
@@ -363,12 +349,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--participants",
-        type=_at_least(1),
+        type=int_at_least(1),
         help="how many participants (default: 9)",
     )
     parser.add_argument(
         "--first-participant",
-        type=_at_least(0),
+        type=int_at_least(0),
         help="the number of the first participant (default: 0)",
     )
     parser.add_argument(
@@ -422,13 +408,14 @@ def _settings(args: argparse.Namespace) -> TmgSettings:
             knobs = _read_json(args.knobs, "best")
         except ValueError as exc:
             raise ValueError(f"argument --knobs: {exc}") from None
-        parameters = build_parameters(knobs)
         name = f"set of {args.knobs}"
     else:
-        parameters = SIMULATORS[args.simulator or "calibrated"]
         name = f"{args.simulator or 'calibrated'} set"
     try:
-        parameters = replace(parameters, **changes)
+        if args.knobs:
+            parameters = replace(build_parameters(knobs), **changes)
+        else:
+            parameters = simulator_parameters(args.simulator or "calibrated", changes)
     except ValueError as exc:
         raise ValueError(f"argument --parameters: in the {name}, {exc}") from None
     for group in args.without or ():
