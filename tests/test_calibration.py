@@ -132,3 +132,34 @@ def test_the_command_scores_against_the_reading_it_is_given(monkeypatch, tmp_pat
     written = json.loads(out.read_text())
     assert written["reading"] == "per-sample-norm"
     assert written["evaluations"][0]["loss"] > 0  # the targets' moments, not these
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--start", "{"], "argument --start"),
+        (["--start", "[1]"], "expected a JSON object"),
+        (["--search", '{"sensor": 2}'], "argument --search"),
+        (["--participants", "0"], "n_participants"),
+        (["--out", "/nonexistent-tme-folder/s.json"], "argument --out"),
+        (["--ablate", "/nonexistent-tme-folder/s.json"], "cannot be read"),
+        (["--ablate", "SEARCH"], "unknown knobs ['sensr']"),
+        (["--ablate", "SEARCH", "--out", "SEARCH"], "also an input"),
+    ],
+)
+def test_refused_options_are_usage_errors_before_any_work(
+    argv, message, tmp_path, monkeypatch, capsys
+):
+    import json
+
+    import tme.experiments.tmg.calibration as calibration
+
+    search = tmp_path / "search.json"
+    search.write_text(json.dumps({"best": {"sensr": 1.0}}))
+    before = search.read_bytes()
+    argv = [str(search) if a == "SEARCH" else a for a in argv]
+    monkeypatch.setattr(calibration, "score_parameters", lambda *a, **k: 1 / 0)
+    with pytest.raises(SystemExit) as excinfo:
+        calibration.main(argv)
+    assert excinfo.value.code == 2 and message in capsys.readouterr().err
+    assert search.read_bytes() == before

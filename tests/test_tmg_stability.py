@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from tme.datasets.tmg import MECHANISM_GROUPS, TMGParameters
 from tme.experiments.tmg import TmgSettings
 from tme.experiments.tmg.stability import (
@@ -68,3 +69,54 @@ def test_run_stability_and_main_write_every_variant(tmp_path):
     )
     assert payload["runs"][1]["rmse"]["RR"] == plain[0]["rmse"]["RR"]
     assert payload["runs"][0]["rmse"]["RR"] != plain[0]["rmse"]["RR"]
+
+
+_BAD_SEARCHES = [
+    ("not json {", "not a JSON file"),
+    (json.dumps({"evaluations": []}), "with 'best'; not found"),
+    (json.dumps({"best": [1.0]}), "'best' to be a JSON object"),
+    (json.dumps({"best": {"sensr": 1.0}}), "unknown knobs ['sensr']"),
+    (json.dumps({"best": {"sensor": "high"}}), "must be a number"),
+    (json.dumps({"best": {"session_shift": -1.0}}), "session_shift must be"),
+]
+
+
+@pytest.mark.parametrize("text, message", _BAD_SEARCHES)
+def test_a_bad_knobs_file_is_a_usage_error_before_any_run(
+    text, message, tmp_path, monkeypatch, capsys
+):
+    from tme.experiments.tmg import stability
+
+    search = tmp_path / "search.json"
+    search.write_text(text)
+    monkeypatch.setattr(stability, "run_stability", lambda *a, **k: 1 / 0)
+    with pytest.raises(SystemExit) as excinfo:
+        stability.main(["--knobs", str(search)])
+    err = capsys.readouterr().err
+    assert excinfo.value.code == 2
+    assert "argument --knobs" in err and message in err
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--participants", "0"], "n_participants"),
+        (["--methods", "RR,XX"], "XX"),
+        (["--out", "/nonexistent-tme-folder/s.json"], "argument --out"),
+        (["--out", "SEARCH"], "also an input"),
+    ],
+)
+def test_refused_run_options_stop_before_any_run(
+    extra, message, tmp_path, monkeypatch, capsys
+):
+    from tme.experiments.tmg import stability
+
+    search = tmp_path / "search.json"
+    search.write_text(json.dumps({"best": {"sensor": 1.0}}))
+    before = search.read_bytes()
+    extra = [str(search) if a == "SEARCH" else a for a in extra]
+    monkeypatch.setattr(stability, "run_stability", lambda *a, **k: 1 / 0)
+    with pytest.raises(SystemExit) as excinfo:
+        stability.main(["--knobs", str(search), *extra])
+    assert excinfo.value.code == 2 and message in capsys.readouterr().err
+    assert search.read_bytes() == before

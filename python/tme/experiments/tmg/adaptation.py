@@ -39,7 +39,12 @@ from ...validation import check_int
 from ..common import method_inputs, rmse
 from ..teleop.trial import controller_config
 from .methods import ParticipantData, cv_groups, fit_estimator
-from .settings import TmgSettings, parameter_option, simulator_parameters
+from .settings import (
+    TmgSettings,
+    parameter_option,
+    read_json_key,
+    simulator_parameters,
+)
 
 __all__ = ["ADAPTED_METHODS", "adaptation_table", "guarded_rmse", "run_adaptation"]
 
@@ -300,20 +305,6 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _read_json(path: str, key: str) -> Any:
-    """The ``key`` of the JSON object in the file at ``path``; a ValueError that
-    says what was found instead."""
-    try:
-        payload = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    except ValueError as exc:  # JSONDecodeError and bad UTF-8
-        raise ValueError(f"{path}: not a JSON file ({exc})") from None
-    if not isinstance(payload, dict) or key not in payload:
-        raise ValueError(f"{path}: expected a JSON object with {key!r}; not found")
-    return payload[key]
-
-
 def _parser() -> argparse.ArgumentParser:
     # the command line's own option type, as the experiments' __main__ take the CLI
     from ...cli.parsing import int_at_least
@@ -378,7 +369,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _stored_table(path: str) -> str:
     """The table of the rows file at ``path``; a ValueError that says why not."""
-    rows = _read_json(path, "rows")
+    rows = read_json_key(path, "rows")
     try:
         return adaptation_table(rows)
     except KeyError as exc:
@@ -392,7 +383,7 @@ def _stored_table(path: str) -> str:
 
 def _settings(args: argparse.Namespace) -> TmgSettings:
     """The run's settings from its options; a ValueError says what is refused."""
-    from .calibration import build_parameters
+    from .calibration import build_parameters, search_knobs
 
     changes = args.parameters or {}
     for group in args.without or ():
@@ -405,7 +396,7 @@ def _settings(args: argparse.Namespace) -> TmgSettings:
             )
     if args.knobs:
         try:
-            knobs = _read_json(args.knobs, "best")
+            knobs = search_knobs(args.knobs)
         except ValueError as exc:
             raise ValueError(f"argument --knobs: {exc}") from None
         name = f"set of {args.knobs}"

@@ -14,15 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ...datasets.tmg import MECHANISM_GROUPS, TMGParameters
-from ...files import write_atomic
-from .settings import TmgSettings
+from ...files import check_output_path, write_atomic
+from .settings import TmgSettings, read_json_key
 from .study import run_tmg
 
 __all__ = [
@@ -37,6 +37,7 @@ __all__ = [
     "build_parameters",
     "calibrate",
     "score_parameters",
+    "search_knobs",
 ]
 
 #: Mean and between-participant s.d. of the test RMSE (activations on the
@@ -116,6 +117,51 @@ def build_parameters(knobs: dict[str, float]) -> TMGParameters:
         values["dead_taxels"] /= broken
         values["stuck_taxels"] /= broken
     return TMGParameters(**values)
+
+
+def search_knobs(path: str) -> dict[str, float]:
+    """The best knobs of a calibration search file (what ``--out`` of this
+    module's search wrote), checked as :func:`build_parameters` takes them.
+
+    Raises
+    ------
+    ValueError
+        When the file cannot be read or is not such a file, when a knob is neither
+        a mechanism group nor a :class:`TMGParameters` field, or when a value is not
+        a number or not one the simulator takes; the message says which.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "search.json"
+    ...     _ = path.write_text(json.dumps({"best": {"sensor": 2}}))
+    ...     search_knobs(str(path))
+    {'sensor': 2.0}
+    """
+    knobs = read_json_key(path, "best")
+    if not isinstance(knobs, dict):
+        raise ValueError(
+            f"{path}: expected 'best' to be a JSON object; found {knobs!r}"
+        )
+    known = sorted({*MECHANISM_GROUPS, *(f.name for f in fields(TMGParameters))})
+    unknown = sorted(set(knobs) - set(known))
+    if unknown:
+        raise ValueError(f"{path}: unknown knobs {unknown}; expected some of {known}")
+    numbers = (int, float)
+    bad = {
+        k: v
+        for k, v in knobs.items()
+        if isinstance(v, bool) or not isinstance(v, numbers)
+    }
+    if bad:
+        raise ValueError(f"{path}: every knob's value must be a number; found {bad}")
+    try:
+        build_parameters(knobs)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return {k: float(v) for k, v in knobs.items()}
 
 
 @dataclass(frozen=True)
@@ -271,6 +317,29 @@ def ablation(
     return rows
 
 
+def _search_options(
+    start: str, search: str
+) -> tuple[dict[str, float], dict[str, tuple[float, ...]]]:
+    """``--start`` (knob -> value) and ``--search`` (knob -> values) from their
+    JSON; a ValueError that names the option and says what was found."""
+    out = []
+    for option, text, many in (("--start", start, False), ("--search", search, True)):
+        try:
+            values = json.loads(text)
+            if not isinstance(values, dict):
+                raise TypeError(f"expected a JSON object; found {text!r}")
+            if many:
+                out.append({k: tuple(float(x) for x in v) for k, v in values.items()})
+            else:
+                out.append({k: float(v) for k, v in values.items()})
+        except (ValueError, TypeError) as exc:
+            kind = "values" if many else "a value"
+            raise ValueError(
+                f"argument {option}: expected a JSON object of knob -> {kind}; {exc}"
+            ) from None
+    return out[0], out[1]
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.calibration``: search from ``--start`` over
     ``--search`` and write every evaluation as JSON."""
@@ -296,22 +365,33 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     targets = READINGS[args.reading]
-    if args.ablate:
-        knobs = json.loads(Path(args.ablate).read_text())["best"]
+    try:
         settings = TmgSettings(
             n_participants=args.participants, methods=CALIBRATION_METHODS
         )
+    except ValueError as exc:
+        parser.error(str(exc))
+    inputs = [args.ablate] if args.ablate else []
+    if args.out is not None:  # checked before hours of work, not after
+        try:
+            check_output_path(args.out, inputs=inputs)
+        except OSError as exc:
+            parser.error(f"argument --out: {exc}")
+    if args.ablate:
+        try:
+            knobs = search_knobs(args.ablate)
+        except ValueError as exc:
+            parser.error(f"argument --ablate: {exc}")
         rows = ablation(knobs, settings, n_jobs=args.jobs, log=print, targets=targets)
         if args.out:
             payload = {"knobs": knobs, "reading": args.reading, "targets": targets}
             text = json.dumps({**payload, "ablation": rows}, indent=1)
             print("wrote", write_atomic(Path(args.out), text.encode()))
         return 0
-    start = {k: float(v) for k, v in json.loads(args.start).items()}
-    search = {k: tuple(float(x) for x in v) for k, v in json.loads(args.search).items()}
-    settings = TmgSettings(
-        n_participants=args.participants, methods=CALIBRATION_METHODS
-    )
+    try:
+        start, search = _search_options(args.start, args.search)
+    except ValueError as exc:
+        parser.error(str(exc))
     best, history = calibrate(
         start, search, args.rounds, settings, args.jobs, print, targets
     )

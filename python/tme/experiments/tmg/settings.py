@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 from ...datasets.tmg import CALIBRATED, SIMULATORS, TMGParameters
@@ -20,6 +21,7 @@ __all__ = [
     "parameter_changes",
     "parameter_option",
     "parameters_from_json",
+    "read_json_key",
     "simulator_parameters",
 ]
 
@@ -140,6 +142,37 @@ QUICK: dict[str, Any] = {
     "tme_ranks": ((2, 2),),
     "max_train_gp": 300,
 }
+
+
+def read_json_key(path: str, key: str) -> Any:
+    """The ``key`` of the JSON object in the file at ``path`` (a study's input:
+    a calibration search, a stored rows file).
+
+    Raises
+    ------
+    ValueError
+        When the file cannot be read, is not JSON, or is not an object with
+        ``key``; the message names the file and says what was found.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "search.json"
+    ...     _ = path.write_text(json.dumps({"best": {"sensor": 1.0}}))
+    ...     read_json_key(str(path), "best")
+    {'sensor': 1.0}
+    """
+    try:
+        payload = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    except ValueError as exc:  # JSONDecodeError and bad UTF-8
+        raise ValueError(f"{path}: not a JSON file ({exc})") from None
+    if not isinstance(payload, dict) or key not in payload:
+        raise ValueError(f"{path}: expected a JSON object with {key!r}; not found")
+    return payload[key]
 
 
 def parameter_changes(text: str) -> dict[str, float]:

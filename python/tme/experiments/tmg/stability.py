@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from ...datasets.tmg import MECHANISM_GROUPS, TMGParameters
-from ...files import write_atomic
-from .calibration import build_parameters
+from ...files import check_output_path, write_atomic
+from .calibration import build_parameters, search_knobs
 from .settings import METHODS, SPLITS, TmgSettings
 from .study import run_tmg
 
@@ -155,12 +155,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the runs and conclusions")
     args = parser.parse_args(argv)
-    knobs = json.loads(Path(args.knobs).read_text())["best"]
-    settings = TmgSettings(
-        n_participants=args.participants,
-        methods=tuple(args.methods.split(",")),
-        split=args.split,
-    )
+    try:
+        knobs = search_knobs(args.knobs)
+    except ValueError as exc:
+        parser.error(f"argument --knobs: {exc}")
+    try:
+        settings = TmgSettings(
+            n_participants=args.participants,
+            methods=tuple(args.methods.split(",")),
+            split=args.split,
+        )
+    except ValueError as exc:
+        parser.error(str(exc))
+    if args.out is not None:  # checked before an hour of work, not after
+        try:
+            check_output_path(args.out, inputs=[args.knobs])
+        except OSError as exc:
+            parser.error(f"argument --out: {exc}")
     rows = run_stability(build_parameters(knobs), settings, n_jobs=args.jobs, log=print)
     found = conclusions(rows)
     print(stability_table(rows))
