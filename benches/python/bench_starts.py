@@ -14,11 +14,17 @@ d. hard alternating fits from the subspace fit: a rank-2 TRR per group, each
    sample moved to the expert of the smaller residual, until nothing moves; with
    ``--keep F < 1``, each expert fitted on the share F of its group with the
    smallest residuals (30 rounds).
+e. how wide the true assignments' basin is: EM at (2, 2) from the true assignments
+   with a share of them (5 % to 30 %) flipped at random.
+f. cross-fitted reassignment: each sample moved to the expert whose rank-2 TRR,
+   fitted on the other folds' members of its group (5 folds), predicts it better
+   (10 rounds at most), from the true assignments, from 20 % of them flipped, and
+   from the subspace fit; then EM at (2, 2) from the groups.
 
 Pooled expert RMSE: the better of the two matchings of fitted to true experts.
 BLAS is pinned to one thread (set before NumPy is imported). Usage::
 
-    python benches/python/bench_starts.py --part a|b|c|d --seed S [--keep F]
+    python benches/python/bench_starts.py --part a|b|c|d|e|f --seed S [--keep F]
 """
 
 from __future__ import annotations
@@ -169,9 +175,75 @@ def part_d(
     print(f"EM from there: RMSE {_pooled(final, truth):.3f}")
 
 
+def _flipped(labels: np.ndarray, share: float, rng: np.random.Generator) -> np.ndarray:
+    out = labels.copy()
+    flip = rng.random(len(out)) < share
+    out[flip] = 1 - out[flip]
+    return out
+
+
+def _em_from(
+    X: np.ndarray,
+    y: np.ndarray,
+    group: np.ndarray,
+    labels: np.ndarray,
+    truth: np.ndarray,
+) -> str:
+    """EM at (2, 2) from the assignments ``group``: what it ends at."""
+    est = _model(2, 2, init="labels").fit(X, y, init_labels=group)
+    right = _right(_log_joint(est, X, y).argmax(axis=1), labels)
+    return (
+        f"RMSE {_pooled(est, truth):.3f}, "
+        f"log-lik {est.log_likelihood_[-1]:.1f}, assigned right {right:.3f}"
+    )
+
+
+def part_e(X: np.ndarray, y: np.ndarray, labels: np.ndarray, truth: np.ndarray) -> None:
+    rng = np.random.default_rng(1)
+    for share in (0.0, 0.05, 0.1, 0.15, 0.2, 0.3):
+        group = _flipped(labels, share, rng)
+        print(
+            f"{share:.0%} flipped ({_right(group, labels):.3f} right): "
+            f"EM {_em_from(X, y, group, labels, truth)}"
+        )
+
+
+def part_f(
+    X: np.ndarray, y: np.ndarray, labels: np.ndarray, truth: np.ndarray, folds: int = 5
+) -> None:
+    rng = np.random.default_rng(1)
+    subspace = _model(2, 2, init="subspace").fit(X, y)
+    starts = {
+        "true assignments": labels,
+        "20 % flipped": _flipped(labels, 0.2, rng),
+        "subspace fit": _log_joint(subspace, X, y).argmax(axis=1),
+    }
+    fold = rng.integers(folds, size=len(y))
+    for name, group in starts.items():
+        rounds = [f"{_right(group, labels):.3f}"]
+        for _ in range(10):
+            out_of_fold = np.zeros((len(y), 2))
+            for f in range(folds):
+                fitted, held = fold != f, fold == f
+                for k in range(2):
+                    members = fitted & (group == k)
+                    ridge = TensorRidge(rank=2, alpha=0.1).fit(X[members], y[members])
+                    out_of_fold[held, k] = ridge.predict(X[held])
+            moved = np.argmin(np.abs(y[:, None] - out_of_fold), axis=1)
+            changed = int(np.sum(moved != group))
+            group = moved
+            rounds.append(f"{_right(group, labels):.3f}")
+            if changed == 0:
+                break
+        print(
+            f"from the {name}: assigned right per round {' '.join(rounds)}; "
+            f"EM {_em_from(X, y, group, labels, truth)}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument("--part", choices=("a", "b", "c", "d"), required=True)
+    parser.add_argument("--part", choices=("a", "b", "c", "d", "e", "f"), required=True)
     parser.add_argument("--seed", type=int, default=0, help="data seed")
     parser.add_argument("--keep", type=float, default=1.0, help="part d's share")
     args = parser.parse_args()
@@ -185,8 +257,12 @@ def main() -> None:
         part_b(X, y, truth)
     elif args.part == "c":
         part_c(X, y, labels, gate, truth)
-    else:
+    elif args.part == "d":
         part_d(X, y, labels, truth, args.keep)
+    elif args.part == "e":
+        part_e(X, y, labels, truth)
+    else:
+        part_f(X, y, labels, truth)
 
 
 if __name__ == "__main__":
