@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import tme
+from _usage_errors import refused
 from tme.datasets.tmg import MECHANISM_GROUPS, TMGParameters
 from tme.experiments.tmg import TmgSettings
 from tme.experiments.tmg.calibration import (
@@ -156,10 +157,5 @@ def test_refused_options_are_usage_errors_before_any_work(
 
     search = tmp_path / "search.json"
     search.write_text(json.dumps({"best": {"sensr": 1.0}}))
-    before = search.read_bytes()
-    argv = [str(search) if a == "SEARCH" else a for a in argv]
-    monkeypatch.setattr(calibration, "score_parameters", lambda *a, **k: 1 / 0)
-    with pytest.raises(SystemExit) as excinfo:
-        calibration.main(argv)
-    assert excinfo.value.code == 2 and message in capsys.readouterr().err
-    assert search.read_bytes() == before
+    err = refused(calibration, "score_parameters", argv, search, monkeypatch, capsys)
+    assert message in err

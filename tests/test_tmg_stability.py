@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from _usage_errors import refused
 from tme.datasets.tmg import MECHANISM_GROUPS, TMGParameters
 from tme.experiments.tmg import TmgSettings
 from tme.experiments.tmg.stability import (
@@ -89,11 +90,8 @@ def test_a_bad_knobs_file_is_a_usage_error_before_any_run(
 
     search = tmp_path / "search.json"
     search.write_text(text)
-    monkeypatch.setattr(stability, "run_stability", lambda *a, **k: 1 / 0)
-    with pytest.raises(SystemExit) as excinfo:
-        stability.main(["--knobs", str(search)])
-    err = capsys.readouterr().err
-    assert excinfo.value.code == 2
+    argv = ["--knobs", "SEARCH"]
+    err = refused(stability, "run_stability", argv, search, monkeypatch, capsys)
     assert "argument --knobs" in err and message in err
 
 
@@ -113,10 +111,6 @@ def test_refused_run_options_stop_before_any_run(
 
     search = tmp_path / "search.json"
     search.write_text(json.dumps({"best": {"sensor": 1.0}}))
-    before = search.read_bytes()
-    extra = [str(search) if a == "SEARCH" else a for a in extra]
-    monkeypatch.setattr(stability, "run_stability", lambda *a, **k: 1 / 0)
-    with pytest.raises(SystemExit) as excinfo:
-        stability.main(["--knobs", str(search), *extra])
-    assert excinfo.value.code == 2 and message in capsys.readouterr().err
-    assert search.read_bytes() == before
+    argv = ["--knobs", "SEARCH", *extra]
+    err = refused(stability, "run_stability", argv, search, monkeypatch, capsys)
+    assert message in err

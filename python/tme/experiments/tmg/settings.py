@@ -156,13 +156,12 @@ def read_json_key(path: str, key: str) -> Any:
 
     Examples
     --------
-    >>> import json, tempfile
-    >>> from pathlib import Path
-    >>> with tempfile.TemporaryDirectory() as d:
-    ...     path = Path(d) / "search.json"
-    ...     _ = path.write_text(json.dumps({"best": {"sensor": 1.0}}))
-    ...     read_json_key(str(path), "best")
-    {'sensor': 1.0}
+    An empty file is refused with its name:
+
+    >>> import os
+    >>> read_json_key(os.devnull, "best")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ValueError: ...: not a JSON file (Expecting value: line 1 column 1 (char 0))
     """
     try:
         payload = json.loads(Path(path).read_text(encoding="utf-8"))
