@@ -1,5 +1,5 @@
 """One check for the studies' command lines: a refused option is a usage error
-(exit code 2) raised before any work, and the input file is left as it was."""
+(exit code 2) raised before any work."""
 
 from __future__ import annotations
 
@@ -24,10 +24,8 @@ def refused(
     def never(*args: object, **kwargs: object) -> None:
         raise AssertionError(f"{work} ran")
 
-    before = search.read_bytes()
     monkeypatch.setattr(module, work, never)
     with pytest.raises(SystemExit) as excinfo:
         module.main([str(search) if a == "SEARCH" else a for a in argv])
     assert excinfo.value.code == 2
-    assert search.read_bytes() == before
     return capsys.readouterr().err

@@ -75,10 +75,14 @@ def test_run_stability_and_main_write_every_variant(tmp_path):
 _BAD_SEARCHES = [
     ("not json {", "not a JSON file"),
     (json.dumps({"evaluations": []}), "with 'best'; not found"),
-    (json.dumps({"best": [1.0]}), "'best' to be a JSON object"),
+    (json.dumps({"best": [1.0]}), "expected a JSON object of knobs"),
     (json.dumps({"best": {"sensr": 1.0}}), "unknown knobs ['sensr']"),
     (json.dumps({"best": {"sensor": "high"}}), "must be a number"),
+    (json.dumps({"best": {"sensor": False}}), "must be a number"),
     (json.dumps({"best": {"session_shift": -1.0}}), "session_shift must be"),
+    ('{"best": {"sensor": ' + "9" * 400 + "}}", "too large for a float"),
+    ('{"best": {"pink_noise_counts": ' + "9" * 400 + "}}", "too large for a float"),
+    ("[" * 100000, "not a JSON file"),
 ]
 
 
@@ -98,7 +102,7 @@ def test_a_bad_knobs_file_is_a_usage_error_before_any_run(
 @pytest.mark.parametrize(
     "extra, message",
     [
-        (["--participants", "0"], "n_participants"),
+        (["--participants", "0"], "argument --participants"),
         (["--methods", "RR,XX"], "XX"),
         (["--out", "/nonexistent-tme-folder/s.json"], "argument --out"),
         (["--out", "SEARCH"], "also an input"),

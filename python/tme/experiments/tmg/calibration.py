@@ -22,11 +22,12 @@ import numpy as np
 
 from ...datasets.tmg import MECHANISM_GROUPS, TMGParameters
 from ...files import check_output_path, write_atomic
-from .settings import TmgSettings, read_json_key
+from .settings import TmgSettings, checked_numbers, read_json_key
 from .study import run_tmg
 
 __all__ = [
     "CALIBRATION_METHODS",
+    "KNOBS",
     "PER_SAMPLE_NORM_TARGETS",
     "READINGS",
     "REFERENCE",
@@ -36,6 +37,7 @@ __all__ = [
     "ablation",
     "build_parameters",
     "calibrate",
+    "checked_knobs",
     "score_parameters",
     "search_knobs",
 ]
@@ -119,16 +121,45 @@ def build_parameters(knobs: dict[str, float]) -> TMGParameters:
     return TMGParameters(**values)
 
 
-def search_knobs(path: str) -> dict[str, float]:
-    """The best knobs of a calibration search file (what ``--out`` of this
-    module's search wrote), checked as :func:`build_parameters` takes them.
+#: What a knob may name: a mechanism group (its scale) or a simulator parameter.
+KNOBS = tuple(sorted({*MECHANISM_GROUPS, *(f.name for f in fields(TMGParameters))}))
+
+
+def checked_knobs(values: Any) -> dict[str, float]:
+    """Knobs (a decoded JSON object: knob -> value) as :func:`build_parameters`
+    takes them, checked: every key one of :data:`KNOBS`, every value a number, and
+    the parameters they make ones the simulator takes.
 
     Raises
     ------
     ValueError
-        When the file cannot be read or is not such a file, when a knob is neither
-        a mechanism group nor a :class:`TMGParameters` field, or when a value is not
-        a number or not one the simulator takes; the message says which.
+        Otherwise; the message says which knob and what was found.
+
+    Examples
+    --------
+    >>> checked_knobs({"sensor": 2})
+    {'sensor': 2.0}
+    >>> checked_knobs({"session_shift": -1})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ValueError: session_shift must be finite and >= 0; found -1.0 (from the knobs ...)
+    """
+    knobs = checked_numbers(values, KNOBS, "knobs")
+    try:  # the simulator's own checks, before any run
+        build_parameters(knobs)
+    except ValueError as exc:
+        raise ValueError(f"{exc} (from the knobs {knobs})") from None
+    return knobs
+
+
+def search_knobs(path: str) -> dict[str, float]:
+    """The best knobs of a calibration search file (what ``--out`` of this
+    module's search wrote), checked by :func:`checked_knobs`.
+
+    Raises
+    ------
+    ValueError
+        When the file cannot be read, is not such a file, or its knobs are
+        refused; the message names the file and says what was found.
 
     Examples
     --------
@@ -141,27 +172,10 @@ def search_knobs(path: str) -> dict[str, float]:
     {'sensor': 2.0}
     """
     knobs = read_json_key(path, "best")
-    if not isinstance(knobs, dict):
-        raise ValueError(
-            f"{path}: expected 'best' to be a JSON object; found {knobs!r}"
-        )
-    known = sorted({*MECHANISM_GROUPS, *(f.name for f in fields(TMGParameters))})
-    unknown = sorted(set(knobs) - set(known))
-    if unknown:
-        raise ValueError(f"{path}: unknown knobs {unknown}; expected some of {known}")
-    numbers = (int, float)
-    bad = {
-        k: v
-        for k, v in knobs.items()
-        if isinstance(v, bool) or not isinstance(v, numbers)
-    }
-    if bad:
-        raise ValueError(f"{path}: every knob's value must be a number; found {bad}")
     try:
-        build_parameters(knobs)
+        return checked_knobs(knobs)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
-    return {k: float(v) for k, v in knobs.items()}
 
 
 @dataclass(frozen=True)
@@ -321,33 +335,48 @@ def _search_options(
     start: str, search: str
 ) -> tuple[dict[str, float], dict[str, tuple[float, ...]]]:
     """``--start`` (knob -> value) and ``--search`` (knob -> values) from their
-    JSON; a ValueError that names the option and says what was found."""
-    out = []
-    for option, text, many in (("--start", start, False), ("--search", search, True)):
+    JSON, every point the search can visit checked by :func:`checked_knobs`; a
+    ValueError that names the option and says what was found."""
+    decoded = []
+    for option, text in (("--start", start), ("--search", search)):
         try:
-            values = json.loads(text)
-            if not isinstance(values, dict):
-                raise TypeError(f"expected a JSON object; found {text!r}")
-            if many:
-                out.append({k: tuple(float(x) for x in v) for k, v in values.items()})
-            else:
-                out.append({k: float(v) for k, v in values.items()})
-        except (ValueError, TypeError) as exc:
-            kind = "values" if many else "a value"
+            decoded.append(json.loads(text))
+        except (ValueError, RecursionError) as exc:
+            raise ValueError(f"argument {option}: not JSON ({exc})") from None
+    try:
+        first = checked_knobs(decoded[0])
+    except ValueError as exc:
+        raise ValueError(f"argument --start: {exc}") from None
+    if not isinstance(decoded[1], dict):
+        raise ValueError(
+            f"argument --search: expected a JSON object of knob -> [values]; "
+            f"found {search!r:.80}"
+        )
+    grid: dict[str, tuple[float, ...]] = {}
+    for knob, values in decoded[1].items():
+        if not isinstance(values, list):
             raise ValueError(
-                f"argument {option}: expected a JSON object of knob -> {kind}; {exc}"
-            ) from None
-    return out[0], out[1]
+                f"argument --search: {knob}: expected a list of values; "
+                f"found {values!r:.80}"
+            )
+        try:  # every value in place of the start's, as the search tries it
+            grid[knob] = tuple(checked_knobs({**first, knob: v})[knob] for v in values)
+        except ValueError as exc:
+            raise ValueError(f"argument --search: {exc}") from None
+    return first, grid
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.calibration``: search from ``--start`` over
     ``--search`` and write every evaluation as JSON."""
+    # the command line's own option type, as the experiments' __main__ take the CLI
+    from ...cli.parsing import int_at_least
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--start", default="{}", help="JSON: knob -> value")
     parser.add_argument("--search", default="{}", help="JSON: knob -> [values]")
-    parser.add_argument("--rounds", type=int, default=1)
-    parser.add_argument("--participants", type=int, default=9)
+    parser.add_argument("--rounds", type=int_at_least(0), default=1)
+    parser.add_argument("--participants", type=int_at_least(1), default=9)
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", help="JSON file for the evaluations")
     parser.add_argument(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ __all__ = [
     "QUICK",
     "SPLITS",
     "TmgSettings",
+    "checked_numbers",
     "parameter_changes",
     "parameter_option",
     "parameters_from_json",
@@ -167,7 +169,7 @@ def read_json_key(path: str, key: str) -> Any:
         payload = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise ValueError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    except ValueError as exc:  # JSONDecodeError and bad UTF-8
+    except (ValueError, RecursionError) as exc:  # also bad UTF-8, deep nesting
         raise ValueError(f"{path}: not a JSON file ({exc})") from None
     if not isinstance(payload, dict) or key not in payload:
         raise ValueError(f"{path}: expected a JSON object with {key!r}; not found")
@@ -190,11 +192,13 @@ def parameter_changes(text: str) -> dict[str, float]:
     """
     try:
         values = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(f"not JSON ({exc})") from None
     if not isinstance(values, dict):
         raise ValueError(f"expected a JSON object; found {text!r}")
-    return _checked_changes(values)
+    return checked_numbers(
+        values, [f.name for f in fields(TMGParameters)], "simulator parameters"
+    )
 
 
 def parameter_option(text: str) -> dict[str, float]:
@@ -212,20 +216,46 @@ def parameter_option(text: str) -> dict[str, float]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _checked_changes(values: dict[str, Any]) -> dict[str, float]:
-    """``values`` as floats, if every key is a :class:`TMGParameters` field and
-    every value a number; a ValueError that says which are not, otherwise."""
-    known = [f.name for f in fields(TMGParameters)]
+def checked_numbers(values: Any, known: Iterable[str], what: str) -> dict[str, float]:
+    """``values`` (a decoded JSON object) as floats, if it is an object whose every
+    key is one of ``known`` and every value a number a float holds.
+
+    Raises
+    ------
+    ValueError
+        Otherwise; the message names ``what`` the keys are and says what was found.
+
+    Examples
+    --------
+    >>> checked_numbers({"a": 1}, ["a", "b"], "knobs")
+    {'a': 1.0}
+    >>> checked_numbers({"c": 1}, ["a", "b"], "knobs")
+    Traceback (most recent call last):
+    ValueError: unknown knobs ['c']; expected some of ['a', 'b']
+    """
+    known = list(known)
+    if not isinstance(values, dict):
+        raise ValueError(f"expected a JSON object of {what}; found {values!r:.80}")
     unknown = sorted(set(values) - set(known))
     if unknown:
-        raise ValueError(
-            f"unknown simulator parameters {unknown}; expected some of {known}"
-        )
-    if not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values.values()
-    ):
-        raise ValueError(f"every value must be a number; found {values}")
-    return {k: float(v) for k, v in values.items()}
+        raise ValueError(f"unknown {what} {unknown}; expected some of {known}")
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(
+                f"every value must be a number; found {key}: {value!r:.80}"
+            )
+        try:
+            out[key] = float(value)
+        except OverflowError:
+            raise ValueError(f"{key}: a number too large for a float") from None
+    return out
+
+
+def _parameter_numbers(values: Any) -> dict[str, float]:
+    return checked_numbers(
+        values, [f.name for f in fields(TMGParameters)], "simulator parameters"
+    )
 
 
 def simulator_parameters(
@@ -251,7 +281,7 @@ def simulator_parameters(
         raise ValueError(
             f"simulator must be one of {tuple(SIMULATORS)}; found {simulator!r}"
         )
-    return replace(SIMULATORS[simulator], **_checked_changes(changes or {}))
+    return replace(SIMULATORS[simulator], **_parameter_numbers(changes or {}))
 
 
 def parameters_from_json(text: str, simulator: str = "calibrated") -> TMGParameters:

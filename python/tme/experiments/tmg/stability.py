@@ -142,6 +142,9 @@ def stability_table(rows: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.stability``: the five methods on a set and its
     variants; prints the table and the conclusions, writes them as JSON."""
+    # the command line's own option type, as the experiments' __main__ take the CLI
+    from ...cli.parsing import int_at_least
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--knobs",
@@ -149,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="SEARCH_JSON",
         help="the calibration search file whose 'best' knobs make the set",
     )
-    parser.add_argument("--participants", type=int, default=9)
+    parser.add_argument("--participants", type=int_at_least(1), default=9)
     parser.add_argument("--split", choices=SPLITS, default="paper")
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--jobs", type=int, default=None)
