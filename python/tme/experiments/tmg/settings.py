@@ -196,9 +196,7 @@ def parameter_changes(text: str) -> dict[str, float]:
         raise ValueError(f"not JSON ({exc})") from None
     if not isinstance(values, dict):
         raise ValueError(f"expected a JSON object; found {text!r}")
-    return checked_numbers(
-        values, [f.name for f in fields(TMGParameters)], "simulator parameters"
-    )
+    return _parameter_numbers(values)
 
 
 def parameter_option(text: str) -> dict[str, float]:
@@ -253,6 +251,7 @@ def checked_numbers(values: Any, known: Iterable[str], what: str) -> dict[str, f
 
 
 def _parameter_numbers(values: Any) -> dict[str, float]:
+    """:func:`checked_numbers` for :class:`TMGParameters` fields."""
     return checked_numbers(
         values, [f.name for f in fields(TMGParameters)], "simulator parameters"
     )
