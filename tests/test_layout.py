@@ -106,6 +106,20 @@ def test_no_private_name_imported_across_modules():
     assert found == []
 
 
+def test_only_entry_points_import_the_command_line():
+    # the command line is the last layer: the library and its experiments sit
+    # below it, and only the ``__main__`` entry points call into it
+    found = [
+        f"{mod} imports {dest}"
+        for mod, targets in graph().items()
+        for dest in targets
+        if (dest == "tme.cli" or dest.startswith("tme.cli."))
+        and not (mod == "tme.cli" or mod.startswith("tme.cli."))
+        and not mod.endswith("__main__")
+    ]
+    assert found == []
+
+
 @pytest.mark.parametrize("name", sorted(modules()))
 def test_no_module_far_above_600_lines(name):
     if name == "tme._core":  # pragma: no cover - the stub is a .pyi

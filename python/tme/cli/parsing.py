@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from ..options import int_at_least
+
 __all__ = [
     "QUIET_HELP",
     "SEED_HELP",
@@ -83,25 +85,6 @@ def one_line(text: str, limit: int = 400) -> str:
     lines = [ln.strip() for ln in str(text).splitlines() if ln.strip()]
     line = lines[0] if lines else str(text)
     return line if len(line) <= limit else line[: limit - 3] + "..."
-
-
-def int_at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse ``type=`` for an integer option >= ``minimum``."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"must be an integer >= {minimum}; found {text!r}"
-            ) from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(
-                f"must be an integer >= {minimum}; found {value}"
-            )
-        return value
-
-    return parse
 
 
 def int_at_least_or_auto(minimum: int) -> Callable[[str], int | str]:

@@ -29,10 +29,11 @@ from ...datasets.tmg import (
     simulate_calibration,
     simulate_redonned,
 )
-from ...files import check_output_path, write_atomic
+from ...files import write_atomic
 from ...io import read_model
 from ...loading import from_model_file
 from ...novelty import with_novelty
+from ...options import check_out_option, int_at_least
 from ...parallel import iter_tasks
 from ...recalibration import recalibrate, with_reference
 from ...validation import check_int
@@ -306,9 +307,6 @@ def adaptation_table(rows: list[dict[str, Any]]) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    # the command line's own option type, as the experiments' __main__ take the CLI
-    from ...cli.parsing import int_at_least
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     chosen = parser.add_mutually_exclusive_group()
     chosen.add_argument(
@@ -440,11 +438,8 @@ def main(argv: list[str] | None = None) -> int:
         s = _settings(args)
     except ValueError as exc:
         parser.error(str(exc))
-    if args.out is not None:  # checked before minutes of work, not after
-        try:
-            check_output_path(args.out, inputs=[args.knobs] if args.knobs else [])
-        except OSError as exc:
-            parser.error(f"argument --out: {exc}")
+    # before minutes of work, not after
+    check_out_option(parser, args.out, [args.knobs] if args.knobs else [])
     first = args.first_participant or 0
     rows = run_adaptation(s, n_jobs=args.jobs, first=first)
     print(adaptation_table(rows))

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from ...datasets.tmg import MECHANISM_GROUPS, TMGParameters
-from ...files import check_output_path, write_atomic
+from ...files import write_atomic
+from ...options import check_out_option, int_at_least
 from .settings import TmgSettings, checked_numbers, read_json_key
 from .study import run_tmg
 
@@ -369,9 +370,6 @@ def _search_options(
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.calibration``: search from ``--start`` over
     ``--search`` and write every evaluation as JSON."""
-    # the command line's own option type, as the experiments' __main__ take the CLI
-    from ...cli.parsing import int_at_least
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--start", default="{}", help="JSON: knob -> value")
     parser.add_argument("--search", default="{}", help="JSON: knob -> [values]")
@@ -400,12 +398,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ValueError as exc:
         parser.error(str(exc))
-    inputs = [args.ablate] if args.ablate else []
-    if args.out is not None:  # checked before hours of work, not after
-        try:
-            check_output_path(args.out, inputs=inputs)
-        except OSError as exc:
-            parser.error(f"argument --out: {exc}")
+    # before hours of work, not after
+    check_out_option(parser, args.out, [args.ablate] if args.ablate else [])
     if args.ablate:
         try:
             knobs = search_knobs(args.ablate)

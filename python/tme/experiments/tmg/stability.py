@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from ...datasets.tmg import MECHANISM_GROUPS, TMGParameters
-from ...files import check_output_path, write_atomic
+from ...files import write_atomic
+from ...options import check_out_option, int_at_least
 from .calibration import build_parameters, search_knobs
 from .settings import METHODS, SPLITS, TmgSettings
 from .study import run_tmg
@@ -142,9 +143,6 @@ def stability_table(rows: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """``python -m tme.experiments.tmg.stability``: the five methods on a set and its
     variants; prints the table and the conclusions, writes them as JSON."""
-    # the command line's own option type, as the experiments' __main__ take the CLI
-    from ...cli.parsing import int_at_least
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--knobs",
@@ -170,11 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ValueError as exc:
         parser.error(str(exc))
-    if args.out is not None:  # checked before an hour of work, not after
-        try:
-            check_output_path(args.out, inputs=[args.knobs])
-        except OSError as exc:
-            parser.error(f"argument --out: {exc}")
+    check_out_option(parser, args.out, [args.knobs])  # before an hour of work
     rows = run_stability(build_parameters(knobs), settings, n_jobs=args.jobs, log=print)
     found = conclusions(rows)
     print(stability_table(rows))
