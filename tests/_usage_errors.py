@@ -13,19 +13,19 @@ def refused(
     module: ModuleType,
     work: str,
     argv: list[str],
-    search: Path,
+    search: Path | None,
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
 ) -> str:
     """``module.main(argv)``, with the token ``SEARCH`` in ``argv`` standing for the
-    file ``search`` and ``module.<work>`` failing the test if it is called; checks
-    the exit code and that ``search`` is unchanged, and returns the error text."""
+    file ``search`` (if any) and ``module.<work>`` failing the test if it is
+    called; checks the exit code and returns the error text."""
 
     def never(*args: object, **kwargs: object) -> None:
         raise AssertionError(f"{work} ran")
 
     monkeypatch.setattr(module, work, never)
     with pytest.raises(SystemExit) as excinfo:
-        module.main([str(search) if a == "SEARCH" else a for a in argv])
+        module.main([str(search) if a == "SEARCH" and search else a for a in argv])
     assert excinfo.value.code == 2
     return capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _usage_errors import refused
 from tme.datasets.tmg import CALIBRATION_PROTOCOL
 from tme.experiments.tmg import TmgSettings, run_tmg
 from tme.experiments.tmg.adaptation import adaptation_table, run_adaptation
@@ -143,14 +144,8 @@ def test_refused_options_are_usage_errors_before_any_run(
 ):
     from tme.experiments.tmg import adaptation
 
-    def never(*args, **kwargs):
-        raise AssertionError("the run started")
-
-    monkeypatch.setattr(adaptation, "run_adaptation", never)
-    with pytest.raises(SystemExit) as excinfo:
-        adaptation.main(argv)
-    assert excinfo.value.code == 2
-    assert message in capsys.readouterr().err
+    err = refused(adaptation, "run_adaptation", argv, None, monkeypatch, capsys)
+    assert message in err
 
 
 def test_the_output_may_not_be_the_knobs_file(monkeypatch, tmp_path, capsys):
